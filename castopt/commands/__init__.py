@@ -1,0 +1,1 @@
+"""One module per ``castopt`` command; see :mod:`castopt.cli`."""

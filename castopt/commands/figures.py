@@ -1,0 +1,54 @@
+"""``castopt figures NAME [NAME …] --out DIR``: draw paper figures.
+
+A figure ``figNN`` is the function ``make(overrides, quick)`` of module ``castopt.figures.figNN``
+returning a matplotlib Figure. Each PNG carries the command that made it in its metadata, and a
+sidecar ``figNN.json`` holds the command, the parameters and the castopt version.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import time
+from pathlib import Path
+
+import castopt.figures as figures_pkg
+from castopt.errors import ParameterError
+from castopt.params import parse_overrides
+
+
+def available() -> list[str]:
+    """Names of every figure module (``fig7``, ``fig9``, …)."""
+    names = [m.name for m in pkgutil.iter_modules(figures_pkg.__path__) if m.name.startswith("fig")]
+    return sorted(names, key=lambda n: (len(n), n))
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add the ``figures`` command."""
+    parser = sub.add_parser("figures", help="draw the paper's figures", parents=[common])
+    parser.add_argument("names", nargs="+", metavar="NAME", help="figures to draw, or 'all'")
+    parser.add_argument("--out", default="out", help="output directory (default: out)")
+    parser.add_argument("--quick", action="store_true", help="coarser grids, for a fast preview")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Draw the requested figures and return where they were written."""
+    from castopt.figures.save import save_figure
+
+    names = available() if args.names == ["all"] else args.names
+    unknown = [n for n in names if n not in available()]
+    if unknown:
+        raise ParameterError("NAME", f"unknown figure {unknown[0]!r}; available: {available()}")
+    overrides = parse_overrides(args.set)
+    out = Path(args.out)
+    written = {}
+    for name in names:
+        start = time.perf_counter()
+        module = importlib.import_module(f"castopt.figures.{name}")
+        fig = module.make(overrides=overrides, quick=args.quick)
+        path = save_figure(fig, out / f"{name}.png", name=name, overrides=overrides,
+                           quick=args.quick)
+        written[name] = {"path": str(path), "seconds": round(time.perf_counter() - start, 3)}
+    return {"figures": written}

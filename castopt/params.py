@@ -1,0 +1,219 @@
+"""Typed, range-checked parameters for problem files, the CLI and the API.
+
+A problem kind declares a :class:`Schema`: its sections and fields, each with a type, a unit, an
+allowed range and (optionally) a default.  :meth:`Schema.validate` turns a raw mapping (from a TOML
+file, with ``--set`` overrides applied) into plain Python values or raises
+:class:`~castopt.errors.ParameterError` naming the field and the expected range.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from castopt.errors import ParameterError
+
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Field:
+    """One parameter.
+
+    Parameters
+    ----------
+    kind
+        ``"float"``, ``"int"``, ``"bool"``, ``"str"`` or ``"vector"`` (a list of floats).
+    default
+        Default value; a field without a default is required.
+    lower, upper
+        Allowed range (floats, ints and every element of a vector).
+    lower_open, upper_open
+        Whether the bound itself is excluded (``lower_open=True`` makes ``x > lower``).
+    length
+        Required length of a vector (``None``: any non-empty length).
+    choices
+        Allowed values of a ``"str"`` field.
+    unit, doc
+        Documentation: the unit (SI) and a sentence.
+    """
+
+    kind: str = "float"
+    default: Any = _REQUIRED
+    lower: float | None = None
+    upper: float | None = None
+    lower_open: bool = False
+    upper_open: bool = False
+    length: int | None = None
+    choices: tuple[str, ...] | None = None
+    unit: str = ""
+    doc: str = ""
+
+    @property
+    def required(self) -> bool:
+        """True when the field has no default."""
+        return self.default is _REQUIRED
+
+    def range_text(self) -> str:
+        """Human-readable allowed range, e.g. ``"(0, inf)"`` or ``"one of a, b"``."""
+        if self.choices is not None:
+            return "one of " + ", ".join(self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        lo = "-inf" if self.lower is None else repr(self.lower)
+        hi = "inf" if self.upper is None else repr(self.upper)
+        left = "(" if (self.lower is None or self.lower_open) else "["
+        right = ")" if (self.upper is None or self.upper_open) else "]"
+        return f"{left}{lo}, {hi}{right}"
+
+    def check(self, name: str, value: Any) -> Any:
+        """Convert and range-check ``value``; raise :class:`ParameterError` naming ``name``."""
+        if self.kind == "bool":
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+                return value.lower() in ("true", "1")
+            raise ParameterError(name, f"expected true or false, got {value!r}")
+        if self.kind == "str":
+            if not isinstance(value, str):
+                raise ParameterError(name, f"expected a string, got {value!r}")
+            if self.choices is not None and value not in self.choices:
+                raise ParameterError(name, f"got {value!r}, expected {self.range_text()}")
+            return value
+        if self.kind == "vector":
+            if isinstance(value, str):
+                value = [v for v in value.replace("[", "").replace("]", "").split(",") if v.strip()]
+            if not isinstance(value, Sequence) or len(value) == 0:
+                raise ParameterError(name, f"expected a non-empty list of numbers, got {value!r}")
+            if self.length is not None and len(value) != self.length:
+                raise ParameterError(
+                    name, f"expected {self.length} numbers, got {len(value)}: {value!r}"
+                )
+            return [self._number(f"{name}[{i}]", v, float) for i, v in enumerate(value)]
+        if self.kind == "int":
+            return self._number(name, value, int)
+        if self.kind == "float":
+            return self._number(name, value, float)
+        raise ParameterError(name, f"unknown field kind {self.kind!r}")  # pragma: no cover
+
+    def _number(self, name: str, value: Any, typ: type) -> Any:
+        if isinstance(value, bool):
+            raise ParameterError(name, f"expected a number in {self.range_text()}, got {value!r}")
+        try:
+            number = typ(value)
+            if typ is int and isinstance(value, float) and not value.is_integer():
+                raise ValueError
+        except (TypeError, ValueError):
+            raise ParameterError(
+                name, f"expected {'an integer' if typ is int else 'a number'} in "
+                f"{self.range_text()}, got {value!r}"
+            ) from None
+        if typ is float and not math.isfinite(number):
+            raise ParameterError(name, f"must be finite, in {self.range_text()}; got {value!r}")
+        bad_lo = self.lower is not None and (
+            number <= self.lower if self.lower_open else number < self.lower
+        )
+        bad_hi = self.upper is not None and (
+            number >= self.upper if self.upper_open else number > self.upper
+        )
+        if bad_lo or bad_hi:
+            raise ParameterError(name, f"{value!r} is out of range, expected {self.range_text()}")
+        return number
+
+
+@dataclass(frozen=True)
+class Schema:
+    """The sections and fields of one problem kind.
+
+    Parameters
+    ----------
+    kind
+        Problem kind (``problem.kind`` in the file).
+    sections
+        ``{section: {field: Field}}``. Every section is optional in the file when all its fields
+        have defaults.
+    """
+
+    kind: str
+    sections: Mapping[str, Mapping[str, Field]] = field(default_factory=dict)
+
+    def validate(self, raw: Mapping[str, Any], source: str = "<dict>") -> dict[str, dict[str, Any]]:
+        """Validate a raw ``{section: {field: value}}`` mapping.
+
+        Unknown sections or keys, missing required fields, wrong types, non-finite numbers and
+        out-of-range values raise :class:`ParameterError` with the dotted field name.
+
+        Returns
+        -------
+        dict
+            ``{section: {field: value}}`` with defaults filled in.
+        """
+        out: dict[str, dict[str, Any]] = {}
+        for section in raw:
+            if section == "problem":
+                continue
+            if section not in self.sections:
+                raise ParameterError(
+                    section,
+                    f"unknown section in {source}; expected one of "
+                    + ", ".join(["problem", *self.sections]),
+                )
+            if not isinstance(raw[section], Mapping):
+                raise ParameterError(section, f"expected a table of parameters in {source}")
+        for section, fields in self.sections.items():
+            given = dict(raw.get(section, {}))
+            unknown = sorted(set(given) - set(fields))
+            if unknown:
+                raise ParameterError(
+                    f"{section}.{unknown[0]}",
+                    f"unknown key in {source}; known keys: " + ", ".join(fields),
+                )
+            values: dict[str, Any] = {}
+            for name, spec in fields.items():
+                dotted = f"{section}.{name}"
+                if name in given:
+                    values[name] = spec.check(dotted, given[name])
+                elif spec.required:
+                    raise ParameterError(
+                        dotted, f"missing in {source}; expected {spec.range_text()} {spec.unit}"
+                    )
+                else:
+                    values[name] = spec.default
+            out[section] = values
+        return out
+
+    def resolve_key(self, key: str) -> tuple[str, str]:
+        """Map a ``--set`` key (``section.field`` or an unambiguous bare ``field``) to a pair."""
+        if "." in key:
+            section, name = key.split(".", 1)
+            if section not in self.sections or name not in self.sections[section]:
+                raise ParameterError(key, "unknown parameter; known: " + ", ".join(self.keys()))
+            return section, name
+        hits = [(s, key) for s, fields in self.sections.items() if key in fields]
+        if not hits:
+            raise ParameterError(key, "unknown parameter; known: " + ", ".join(self.keys()))
+        if len(hits) > 1:
+            raise ParameterError(
+                key, "ambiguous; write one of " + ", ".join(f"{s}.{n}" for s, n in hits)
+            )
+        return hits[0]
+
+    def keys(self) -> list[str]:
+        """All dotted parameter names."""
+        return [f"{s}.{n}" for s, fields in self.sections.items() for n in fields]
+
+
+def parse_overrides(items: Sequence[str] | None) -> dict[str, str]:
+    """Parse ``["KEY=VALUE", ...]`` (the CLI's ``--set``) into a dict of strings."""
+    out: dict[str, str] = {}
+    for item in items or ():
+        if "=" not in item:
+            raise ParameterError("--set", f"expected KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise ParameterError("--set", f"empty key in {item!r}")
+        out[key] = value.strip()
+    return out

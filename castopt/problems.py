@@ -1,0 +1,133 @@
+"""Problem files: find, read and validate the TOML instances under ``problems/``.
+
+A problem file has a ``[problem]`` table naming its ``kind`` and sections of parameters
+(``[model]``, ``[defaults]``, ``[solver]``, …) declared by the kind's :class:`~castopt.params.Schema`.
+``load_problem_file("one_cable", overrides={"u_max": "2"})`` returns a :class:`ProblemFile` with
+validated values; the same function reads every kind.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import importlib
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from castopt.errors import ParameterError
+from castopt.params import Schema
+
+#: Problem kind -> "module:attribute" of its Schema (imported lazily).
+SCHEMAS: dict[str, str] = {
+    "one_cable": "castopt.models.one_cable:SCHEMA",
+}
+
+PROBLEMS_DIR = Path(__file__).resolve().parent.parent / "problems"
+
+
+def schema_for(kind: str) -> Schema:
+    """Return the :class:`Schema` of a problem kind."""
+    if kind not in SCHEMAS:
+        raise ParameterError("problem.kind", f"unknown kind {kind!r}; known: " + ", ".join(SCHEMAS))
+    module, attr = SCHEMAS[kind].split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def problem_path(name_or_path: str | Path) -> Path:
+    """Resolve a problem name (``"one_cable"``) or a path to an existing TOML file."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ParameterError("problem", f"no such problem file: {path}")
+        return path
+    candidate = PROBLEMS_DIR / f"{name_or_path}.toml"
+    if not candidate.is_file():
+        known = sorted(p.stem for p in PROBLEMS_DIR.glob("*.toml"))
+        raise ParameterError("problem", f"unknown problem {name_or_path!r}; known: {known}")
+    return candidate
+
+
+@dataclass(frozen=True)
+class ProblemFile:
+    """A validated problem instance.
+
+    Attributes
+    ----------
+    name
+        The file's stem (``"one_cable"``).
+    kind
+        The problem kind, selecting the schema and the model.
+    values
+        ``{section: {field: value}}``, validated, defaults filled in.
+    source
+        Where it was read from.
+    """
+
+    name: str
+    kind: str
+    values: dict[str, dict[str, Any]]
+    source: str
+
+    def section(self, name: str) -> dict[str, Any]:
+        """A copy of one section's values."""
+        return dict(self.values[name])
+
+    def canonical(self) -> str:
+        """Canonical JSON text of kind and values (sorted keys), the basis of :meth:`digest`."""
+        return json.dumps({"kind": self.kind, "values": self.values}, sort_keys=True)
+
+    def digest(self) -> str:
+        """SHA-256 of :meth:`canonical` (hex)."""
+        return hashlib.sha256(self.canonical().encode()).hexdigest()
+
+    def with_overrides(self, overrides: dict[str, Any]) -> ProblemFile:
+        """A new instance with ``{key: value}`` applied (keys as for ``--set``) and re-validated."""
+        schema = schema_for(self.kind)
+        raw: dict[str, Any] = copy.deepcopy(self.values)
+        raw["problem"] = {"kind": self.kind}
+        for key, value in overrides.items():
+            section, name = schema.resolve_key(key)
+            raw.setdefault(section, {})[name] = value
+        return ProblemFile(self.name, self.kind, schema.validate(raw, self.source), self.source)
+
+
+def parse_problem(raw: dict[str, Any], name: str, source: str) -> ProblemFile:
+    """Validate an already-parsed problem mapping (as read from TOML)."""
+    problem = raw.get("problem")
+    if not isinstance(problem, dict) or "kind" not in problem:
+        raise ParameterError("problem.kind", f"missing in {source}; every problem file names its kind")
+    extra = sorted(set(problem) - {"kind", "description"})
+    if extra:
+        raise ParameterError(f"problem.{extra[0]}", f"unknown key in {source}")
+    kind = problem["kind"]
+    schema = schema_for(kind)
+    return ProblemFile(name, kind, schema.validate(raw, source), source)
+
+
+def load_problem_file(
+    name_or_path: str | Path, overrides: dict[str, Any] | None = None
+) -> ProblemFile:
+    """Read, validate and override a problem file.
+
+    Parameters
+    ----------
+    name_or_path
+        A name under ``problems/`` (``"one_cable"``) or a path to a TOML file.
+    overrides
+        ``{key: value}`` as given by ``--set KEY=VALUE`` (``section.field`` or a bare field name).
+
+    Raises
+    ------
+    ParameterError
+        Unknown problem, malformed TOML, unknown key, missing field, bad value.
+    """
+    path = problem_path(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(str(path), f"not valid TOML: {exc}") from None
+    pf = parse_problem(raw, path.stem, str(path))
+    return pf.with_overrides(overrides) if overrides else pf

@@ -1,0 +1,1 @@
+"""castopt.sim."""
