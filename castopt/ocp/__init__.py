@@ -1,1 +1,46 @@
-"""castopt.ocp."""
+"""Optimal-control core: describe, transcribe, solve, refine.
+
+>>> from castopt.ocp import MultipleShooting, solve
+>>> sol = solve(problem, MultipleShooting(N=40), parameters={"x0": [...], "target": [...]})
+"""
+
+from castopt.ocp.multiple_shooting import MultipleShooting, ShootingNLP
+from castopt.ocp.nlp import IpoptOptions
+from castopt.ocp.problem import OptimalControlProblem, Phase, StaticVariable
+from castopt.ocp.refine import (
+    ArcStructure,
+    SwitchingTimeRefinement,
+    detect_structure,
+    refine_switching,
+)
+from castopt.ocp.solution import ControlArc, Solution
+from castopt.ocp.status import SolveStatus
+
+
+def solve(problem: OptimalControlProblem, method: MultipleShooting, parameters: dict,
+          **kwargs: object) -> Solution:
+    """Solve ``problem`` with ``method`` for the given NLP parameter values.
+
+    The NLP is built on the first call for a (problem, method) pair and reused afterwards.
+    Keyword arguments go to :meth:`ShootingNLP.solve` (``guess``, ``fix_statics``,
+    ``warm_start``, ``raise_on_failure``).
+    """
+    return method.transcribe(problem).solve(parameters, **kwargs)
+
+
+__all__ = [
+    "ArcStructure",
+    "ControlArc",
+    "IpoptOptions",
+    "MultipleShooting",
+    "OptimalControlProblem",
+    "Phase",
+    "ShootingNLP",
+    "Solution",
+    "SolveStatus",
+    "StaticVariable",
+    "SwitchingTimeRefinement",
+    "detect_structure",
+    "refine_switching",
+    "solve",
+]

@@ -1,0 +1,313 @@
+"""The prototypical 1-cable mechanism of Sec. III-A (Eq. 11, Problem 2).
+
+A mass ``m`` on a line is pulled towards the origin by a cable of tension ``u in [0, u_max]``:
+``m x'' = -sign(x) u``. Problem 2 asks for the minimum time from ``(x0, v0)`` to ``(x_t, 0)``,
+``x_t != 0``.
+
+``sign(x)`` is not smooth, so the numerical solution never smooths it: the motion is split into
+*phases* at the crossings of ``x = 0``. On phase ``k`` the side ``sigma_k = ±1`` is fixed, the
+dynamics are the smooth ``x'' = -sigma_k u / m``, the path constraint ``sigma_k x >= 0`` holds at
+every node and every phase but the last ends on ``x = 0``. The side sequence alternates and is
+fixed by the side of the start and of the target up to the number of crossings; the solver tries
+every admissible number of crossings up to ``max_crossings``, each with its own NLP (built once and
+reused for every initial state), refines each converged one to exact switching times and keeps
+the fastest. This is exact where smoothing is not, and the crossings come out as phase
+boundaries with their times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+from castopt.errors import ParameterError, SolveError
+from castopt.ocp import (
+    IpoptOptions,
+    MultipleShooting,
+    OptimalControlProblem,
+    Phase,
+    Solution,
+    SolveStatus,
+    SwitchingTimeRefinement,
+)
+from castopt.params import Field, Schema
+
+if TYPE_CHECKING:  # pragma: no cover
+    from castopt.analytic.one_cable import Arc, OneCableSolution
+    from castopt.problems import ProblemFile
+
+SCHEMA = Schema(
+    kind="one_cable",
+    sections={
+        "model": {
+            "m": Field("float", 1.0, lower=0.0, lower_open=True, unit="kg", doc="mass"),
+            "u_max": Field("float", 1.0, lower=0.0, lower_open=True, unit="N",
+                           doc="largest cable tension"),
+        },
+        "defaults": {
+            "x0": Field("float", 1.0, unit="m", doc="initial position"),
+            "v0": Field("float", 0.0, unit="m/s", doc="initial velocity"),
+            "xt": Field("float", 0.5, unit="m", doc="target position (non-zero)"),
+        },
+        "solver": {
+            "N": Field("int", 30, lower=4, upper=2000, doc="shooting intervals per phase"),
+            "substeps": Field("int", 1, lower=1, upper=100, doc="RK4 steps per interval"),
+            "tf_max": Field("float", 100.0, lower=0.0, lower_open=True, unit="s",
+                            doc="upper bound of the final time"),
+            "max_crossings": Field("int", 4, lower=0, upper=8,
+                                   doc="largest number of crossings of x = 0 tried"),
+            "tol": Field("float", 1e-9, lower=1e-14, upper=1e-2, doc="IPOPT tolerance"),
+        },
+    },
+)
+
+
+def check_instance(x0: float, v0: float, xt: float) -> None:
+    """Validate an initial state and target; raise :class:`ParameterError` naming the field."""
+    for name, value in (("x0", x0), ("v0", v0), ("xt", xt)):
+        if not isinstance(value, int | float | np.floating | np.integer) or not math.isfinite(value):
+            raise ParameterError(name, f"must be a finite number, got {value!r}")
+    if xt == 0.0:
+        raise ParameterError("xt", "must be non-zero: the origin cannot be reached at rest "
+                                   "(allowed: any finite x_t != 0)")
+    if x0 == 0.0 and v0 == 0.0:
+        raise ParameterError("x0, v0", "the start (0, 0) is infeasible: at x = 0 the cable "
+                                       "exerts no force (allowed: any other finite state)")
+
+
+@dataclass(frozen=True)
+class OneCableResult:
+    """Numerical solution of Problem 2 (multiple shooting + switching-time refinement).
+
+    Attributes
+    ----------
+    status
+        :class:`SolveStatus` of the chosen refined solution.
+    tf
+        Minimum time.
+    arcs
+        Arcs ``(level, side, t_start, t_end)`` in the representation of
+        :class:`castopt.analytic.one_cable.Arc`.
+    switching_times, crossing_times
+        Instants where ``u`` changes level, and where ``x`` passes through 0.
+    grid, refined
+        The multiple-shooting and the refined :class:`~castopt.ocp.Solution`.
+    candidates
+        ``{crossings: (status, tf)}`` of every number of crossings tried.
+    """
+
+    status: SolveStatus
+    tf: float
+    arcs: tuple[Arc, ...]
+    switching_times: tuple[float, ...]
+    crossing_times: tuple[float, ...]
+    grid: Solution
+    refined: Solution
+    candidates: dict[int, tuple[str, float]]
+
+    @property
+    def success(self) -> bool:
+        """True only when the refined solution succeeded."""
+        return self.status.success
+
+    def arc_sequence(self) -> tuple[tuple[float, int], ...]:
+        """``((level, side), ...)``, comparable with the analytic solution's."""
+        return tuple((a.level, a.side) for a in self.arcs)
+
+
+@dataclass
+class OneCable:
+    """The 1-cable problem with fixed ``m`` and ``u_max``.
+
+    Parameters
+    ----------
+    m
+        Mass [kg], > 0.
+    u_max
+        Largest tension [N], > 0.
+    N, substeps, tf_max, max_crossings, tol
+        Solver settings (see ``problems/one_cable.toml``).
+    """
+
+    m: float = 1.0
+    u_max: float = 1.0
+    N: int = 30
+    substeps: int = 1
+    tf_max: float = 100.0
+    max_crossings: int = 4
+    tol: float = 1e-9
+    _problems: dict[tuple[int, ...], OptimalControlProblem] = field(default_factory=dict,
+                                                                     repr=False)
+    _method: MultipleShooting | None = field(default=None, repr=False)
+    _refinement: SwitchingTimeRefinement = field(
+        default_factory=lambda: SwitchingTimeRefinement(segments=2, substeps=2), repr=False)
+
+    def __post_init__(self) -> None:
+        SCHEMA.sections["model"]["m"].check("m", self.m)
+        SCHEMA.sections["model"]["u_max"].check("u_max", self.u_max)
+        for key in ("N", "substeps", "tf_max", "max_crossings", "tol"):
+            SCHEMA.sections["solver"][key].check(f"solver.{key}", getattr(self, key))
+
+    @classmethod
+    def from_file(cls, pf: ProblemFile) -> OneCable:
+        """Build from a validated ``one_cable`` problem file."""
+        if pf.kind != "one_cable":
+            raise ParameterError("problem.kind", f"expected one_cable, got {pf.kind!r}")
+        return cls(**pf.values["model"], **pf.values["solver"])
+
+    # ---------------------------------------------------------------- analytic
+    def analytic(self, x0: float, v0: float, xt: float) -> OneCableSolution:
+        """The Pontryagin time-optimal solution (closed form)."""
+        from castopt.analytic.one_cable import solve_time_optimal
+
+        check_instance(x0, v0, xt)
+        return solve_time_optimal(x0, v0, xt, m=self.m, u_max=self.u_max)
+
+    # ---------------------------------------------------------------- numeric
+    def problem(self, sides: tuple[int, ...]) -> OptimalControlProblem:
+        """The multi-phase OCP for a side sequence (one phase per side; built once)."""
+        if sides in self._problems:
+            return self._problems[sides]
+        x = ca.SX.sym("x", 2)
+        u = ca.SX.sym("u", 1)
+        s = ca.SX.sym("s", 0)
+        p = ca.SX.sym("p", 3)  # x0, v0, xt
+        phases = []
+        for k, side in enumerate(sides):
+            f = ca.Function(f"f{k}", [x, u, s, p], [ca.vertcat(x[1], -side * u / self.m)])
+            path = ca.Function(f"h{k}", [x, u, s, p], [side * x[0]])
+            end = ca.Function(f"e{k}", [x, s, p], [x[0]]) if k + 1 < len(sides) else None
+            phases.append(Phase(f, path=path, end=end, name=f"side {side:+d}"))
+        ocp = OptimalControlProblem(
+            name="one_cable",
+            states=("x", "v"),
+            controls=("u",),
+            phases=tuple(phases),
+            x_bounds=(np.full(2, -np.inf), np.full(2, np.inf)),
+            u_bounds=(np.zeros(1), np.full(1, self.u_max)),
+            tf_bounds=(1e-6, self.tf_max),
+            initial_state=ca.Function("x0", [s, p], [p[0:2]]),
+            parameters={"x0": 1, "v0": 1, "xt": 1},
+            terminal_constraint=ca.Function("term", [x, s, p], [ca.vertcat(x[0] - p[2], x[1])]),
+            minimize_time=True,
+        )
+        self._problems[sides] = ocp
+        return ocp
+
+    @property
+    def method(self) -> MultipleShooting:
+        """The multiple-shooting transcription shared by every side sequence."""
+        if self._method is None:
+            self._method = MultipleShooting(
+                N=self.N, integrator="rk4", substeps=self.substeps,
+                ipopt=IpoptOptions(tol=self.tol, max_iter=3000))
+        return self._method
+
+    def side_sequences(self, x0: float, v0: float, xt: float) -> list[tuple[int, ...]]:
+        """Admissible side sequences with up to ``max_crossings`` crossings of ``x = 0``."""
+        first = int(np.sign(x0)) if x0 != 0 else int(np.sign(v0))
+        last = int(np.sign(xt))
+        out = []
+        for crossings in range(self.max_crossings + 1):
+            sides = tuple(first * (-1) ** k for k in range(crossings + 1))
+            if sides[-1] == last:
+                out.append(sides)
+        return out
+
+    def guess(self, sides: tuple[int, ...], x0: float, v0: float, xt: float) -> dict[str, Any]:
+        """A rough initial guess: a path through the required crossings, mid tension."""
+        a = self.u_max / self.m
+        L = max(abs(x0), abs(xt), v0 * v0 / (2 * a), 1e-3)
+        K = len(sides)
+        Tk = 2.0 * math.sqrt(L / a)
+        ws = []
+        for k, side in enumerate(sides):
+            if K == 1:
+                ws.append(lambda tau: x0 + (xt - x0) * tau)
+            elif k == 0:
+                ws.append(lambda tau, s=side: x0 * (1 - tau) + s * 0.5 * L * math.sin(math.pi * tau)
+                          * (x0 == 0))
+            elif k == K - 1:
+                ws.append(lambda tau: xt * math.sin(0.5 * math.pi * tau))
+            else:
+                ws.append(lambda tau, s=side: s * L * math.sin(math.pi * tau))
+        n = self.N
+
+        def x_of(tau: float) -> np.ndarray:
+            k = min(int(tau * K), K - 1)
+            local = tau * K - k
+            xk = ws[k](local)
+            dt = 1e-6
+            xk2 = ws[k](min(local + dt, 1.0))
+            xk1 = ws[k](max(local - dt, 0.0))
+            v = (xk2 - xk1) / ((min(local + dt, 1.0) - max(local - dt, 0.0)) * Tk)
+            return np.array([xk, v])
+
+        del n
+        return {"phase_durations": np.full(K, Tk), "x": x_of, "u": np.array([0.5 * self.u_max])}
+
+    def numeric(self, x0: float, v0: float, xt: float,
+                raise_on_failure: bool = True) -> OneCableResult:
+        """Minimum time by multiple shooting on phases split at ``x = 0``, then refinement.
+
+        Every admissible number of crossings is solved; each converged grid solution is refined
+        to exact switching times; the fastest refined solution wins.
+
+        Raises
+        ------
+        SolveError
+            When no candidate converged (unless ``raise_on_failure`` is False).
+        """
+        check_instance(x0, v0, xt)
+        params = {"x0": x0, "v0": v0, "xt": xt}
+        best: tuple[float, Solution, Solution, tuple[int, ...]] | None = None
+        candidates: dict[int, tuple[str, float]] = {}
+        last_grid: Solution | None = None
+        for sides in self.side_sequences(x0, v0, xt):
+            ocp = self.problem(sides)
+            grid = self.method.transcribe(ocp).solve(
+                params, self.guess(sides, x0, v0, xt), raise_on_failure=False)
+            last_grid = grid
+            if not grid.success:
+                candidates[len(sides) - 1] = (grid.status.value, grid.tf)
+                continue
+            refined = self._refinement.refine(ocp, grid, raise_on_failure=False)
+            candidates[len(sides) - 1] = (refined.status.value, refined.tf)
+            if refined.success and (best is None or refined.tf < best[0] - 1e-12 * refined.tf):
+                best = (refined.tf, grid, refined, sides)
+        if best is None:
+            if raise_on_failure:
+                raise SolveError(f"one_cable: no candidate converged for x0={x0}, v0={v0}, "
+                                 f"xt={xt}: {candidates}", SolveStatus.NOT_SOLVED, last_grid)
+            assert last_grid is not None
+            return OneCableResult(last_grid.status, math.nan, (), (), (), last_grid, last_grid,
+                                  candidates)
+        tf, grid, refined, sides = best
+        arcs = self.arcs_of(refined, sides)
+        switching = tuple(b.t_start for a, b in zip(arcs, arcs[1:], strict=False)
+                          if a.level != b.level)
+        crossings = tuple(float(np.sum(refined.phase_durations[:k + 1]))
+                          for k in range(len(sides) - 1))
+        return OneCableResult(refined.status, tf, arcs, switching, crossings, grid, refined,
+                              candidates)
+
+    def arcs_of(self, refined: Solution, sides: tuple[int, ...]) -> tuple[Arc, ...]:
+        """Convert refined control arcs to :class:`castopt.analytic.one_cable.Arc`."""
+        from castopt.analytic.one_cable import Arc
+
+        tiny = 1e-10 * max(refined.tf, 1e-300)
+        out: list[Arc] = []
+        for a in refined.arcs:
+            if a.duration <= tiny:
+                continue
+            level = self.u_max if a.levels[0] > 0.5 * self.u_max else 0.0
+            side = sides[a.phase]
+            if out and out[-1].level == level and out[-1].side == side:
+                out[-1] = Arc(level, side, out[-1].t_start, a.t_end)
+            else:
+                out.append(Arc(level, side, a.t_start, a.t_end))
+        return tuple(out)

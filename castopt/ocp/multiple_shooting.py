@@ -1,0 +1,365 @@
+"""Direct multiple shooting with time scaling.
+
+``MultipleShooting(N=40, integrator="rk4", substeps=2)`` transcribes an
+:class:`~castopt.ocp.problem.OptimalControlProblem` into one NLP, built once per problem; new
+parameter values (initial state, target) and fixed statics re-use the same IPOPT solver.
+
+Decision vector ``w = (T_1..T_K, X, U, S)``: the phase durations, the state at every node (phases
+share their boundary node, so states are continuous), piecewise-constant controls on the ``N_k``
+intervals of each phase, and the static variables. Each interval of phase ``k`` has length
+``T_k / N_k`` and is integrated with ``substeps`` fixed steps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from castopt.errors import ParameterError, SolveError
+from castopt.ocp.integrators import INTEGRATORS, as_sx_function, step_function
+from castopt.ocp.nlp import BuiltNLP, IpoptOptions, RawResult
+from castopt.ocp.problem import OptimalControlProblem
+from castopt.ocp.solution import Solution
+from castopt.ocp.status import SolveStatus
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each block of the decision vector lives."""
+
+    n_phases: int
+    N: tuple[int, ...]
+    nx: int
+    nu: int
+    ns: int
+
+    @property
+    def n_intervals(self) -> int:
+        """Total number of shooting intervals."""
+        return sum(self.N)
+
+    @property
+    def n_nodes(self) -> int:
+        """Total number of state nodes."""
+        return self.n_intervals + 1
+
+    @property
+    def size(self) -> int:
+        """Length of ``w``."""
+        return self.n_phases + self.n_nodes * self.nx + self.n_intervals * self.nu + self.ns
+
+    def slices(self) -> tuple[slice, slice, slice, slice]:
+        """Slices of T, X (node-major), U (interval-major), S in ``w``."""
+        a = self.n_phases
+        b = a + self.n_nodes * self.nx
+        c = b + self.n_intervals * self.nu
+        return slice(0, a), slice(a, b), slice(b, c), slice(c, c + self.ns)
+
+    def split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``w`` -> (T, X (n_nodes, nx), U (n_intervals, nu), S)."""
+        sT, sX, sU, sS = self.slices()
+        return (w[sT], w[sX].reshape(self.n_nodes, self.nx),
+                w[sU].reshape(self.n_intervals, self.nu), w[sS])
+
+    def join(self, T: Any, X: Any, U: Any, S: Any) -> np.ndarray:
+        """Inverse of :meth:`split`."""
+        return np.concatenate([np.ravel(T), np.ravel(X), np.ravel(U), np.ravel(S)]).astype(float)
+
+    def phase_of_interval(self) -> np.ndarray:
+        """Phase index of every interval."""
+        return np.repeat(np.arange(self.n_phases), self.N)
+
+
+@dataclass
+class MultipleShooting:
+    """Direct multiple-shooting transcription.
+
+    Parameters
+    ----------
+    N
+        Intervals per phase (an int for every phase, or one per phase).
+    integrator
+        ``"rk4"`` or ``"euler"``.
+    substeps
+        Integrator steps per interval.
+    ipopt
+        IPOPT settings.
+    """
+
+    N: int | Sequence[int] = 40
+    integrator: str = "rk4"
+    substeps: int = 1
+    ipopt: IpoptOptions = field(default_factory=IpoptOptions)
+    _built: dict[int, tuple[OptimalControlProblem, ShootingNLP]] = field(
+        default_factory=dict, repr=False
+    )
+
+    def __post_init__(self) -> None:
+        if self.integrator not in INTEGRATORS:
+            raise ParameterError("integrator", f"got {self.integrator!r}, expected {INTEGRATORS}")
+        Ns = [self.N] if isinstance(self.N, int | np.integer) else list(self.N)
+        if not Ns or any(int(n) != n or n < 1 for n in Ns):
+            raise ParameterError("N", f"expected integers >= 1, got {self.N!r}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ParameterError("substeps", f"expected an integer >= 1, got {self.substeps!r}")
+
+    def describe(self) -> str:
+        """Short label, e.g. ``multiple_shooting(N=40, rk4, M=2)``."""
+        return f"multiple_shooting(N={self.N}, {self.integrator}, M={self.substeps})"
+
+    def options(self) -> dict[str, Any]:
+        """Canonical options (for digests)."""
+        return {"method": "multiple_shooting", "N": self.N, "integrator": self.integrator,
+                "substeps": self.substeps, "ipopt": self.ipopt.as_dict()}
+
+    def transcribe(self, problem: OptimalControlProblem) -> ShootingNLP:
+        """The NLP of ``problem``, built on the first call and cached for later ones."""
+        key = id(problem)
+        if key not in self._built:
+            self._built[key] = (problem, ShootingNLP(problem, self))
+        return self._built[key][1]
+
+    def solve(self, problem: OptimalControlProblem, parameters: dict[str, Any],
+              **kwargs: Any) -> Solution:
+        """Shortcut for ``self.transcribe(problem).solve(parameters, **kwargs)``."""
+        return self.transcribe(problem).solve(parameters, **kwargs)
+
+
+class ShootingNLP:
+    """The multiple-shooting NLP of one problem (built once, solved many times)."""
+
+    def __init__(self, problem: OptimalControlProblem, method: MultipleShooting) -> None:
+        t0 = time.perf_counter()
+        self.problem = problem
+        self.method = method
+        K = len(problem.phases)
+        Ns = [method.N] * K if isinstance(method.N, int | np.integer) else list(method.N)
+        if len(Ns) != K:
+            raise ParameterError("N", f"expected {K} values (one per phase), got {len(Ns)}")
+        self.layout = Layout(K, tuple(int(n) for n in Ns), problem.nx, problem.nu, problem.ns)
+        self.built = self._build()
+        self.build_time = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ build
+    def _build(self) -> BuiltNLP:
+        pr, lay = self.problem, self.layout
+        nx, nu, ns, npar = pr.nx, pr.nu, pr.ns, pr.np_
+        w = ca.SX.sym("w", lay.size)
+        p = ca.SX.sym("p", npar)
+        sT, sX, sU, sS = lay.slices()
+        T = w[sT]
+        X = ca.reshape(w[sX], nx, lay.n_nodes)
+        U = ca.reshape(w[sU], nu, lay.n_intervals)
+        S = w[sS]
+        g: list[ca.SX] = []
+        lbg: list[np.ndarray] = []
+        ubg: list[np.ndarray] = []
+
+        def eq(expr: ca.SX) -> None:
+            g.append(expr)
+            lbg.append(np.zeros(expr.numel()))
+            ubg.append(np.zeros(expr.numel()))
+
+        def ineq(expr: ca.SX, lo: float = 0.0, hi: float = math.inf) -> None:
+            g.append(expr)
+            lbg.append(np.full(expr.numel(), lo))
+            ubg.append(np.full(expr.numel(), hi))
+
+        x0 = as_sx_function(pr.initial_state)(S, p)
+        eq(X[:, 0] - x0)
+        running = ca.SX(0)
+        node = 0
+        for k, phase in enumerate(pr.phases):
+            step = step_function(phase.dynamics, nx, nu, ns, npar, pr.running_cost,
+                                 self.method.integrator, self.method.substeps)
+            path = as_sx_function(phase.path) if phase.path is not None else None
+            h = T[k] / lay.N[k]
+            for i in range(lay.N[k]):
+                j = node + i
+                xn, q = step(X[:, j], U[:, j], h, S, p)
+                eq(xn - X[:, j + 1])
+                running = running + q
+                if path is not None:
+                    ineq(path(X[:, j], U[:, j], S, p))
+            node += lay.N[k]
+            if path is not None:
+                ineq(path(X[:, node], U[:, node - 1], S, p))
+            if phase.end is not None:
+                eq(as_sx_function(phase.end)(X[:, node], S, p))
+        K = lay.n_phases
+        xf = X[:, -1]
+        tf = ca.sum1(T)
+        if K > 1:
+            ineq(tf, *pr.tf_bounds)
+        if pr.terminal_constraint is not None:
+            eq(as_sx_function(pr.terminal_constraint)(xf, S, p))
+        J = running
+        if pr.minimize_time:
+            J = J + tf
+        if pr.terminal_cost is not None:
+            J = J + as_sx_function(pr.terminal_cost)(xf, tf, S, p)
+
+        lbT, ubT = [], []
+        for phase in pr.phases:
+            lo, hi = phase.duration_bounds
+            lbT.append(max(lo, pr.tf_bounds[0]) if lay.n_phases == 1 else lo)
+            ubT.append(min(hi, pr.tf_bounds[1]))
+        lbw = lay.join(lbT, np.tile(pr.x_bounds[0], lay.n_nodes),
+                       np.tile(pr.u_bounds[0], lay.n_intervals), [s.lower for s in pr.statics])
+        ubw = lay.join(ubT, np.tile(pr.x_bounds[1], lay.n_nodes),
+                       np.tile(pr.u_bounds[1], lay.n_intervals), [s.upper for s in pr.statics])
+        nlp = {"x": w, "p": p, "f": J, "g": ca.vertcat(*g)}
+        return BuiltNLP(nlp, lbw, ubw, np.concatenate(lbg), np.concatenate(ubg),
+                        self.method.ipopt)
+
+    # ------------------------------------------------------------------ guesses
+    def initial_guess(self, p: np.ndarray, guess: Any) -> np.ndarray:
+        """Decision vector from a guess.
+
+        ``guess`` may be a :class:`Solution` (resampled phase by phase), a dict with any of
+        ``tf``/``phase_durations``, ``x`` (array ``(n_nodes, nx)`` or callable of normalised time
+        ``tau in [0, 1]``), ``u`` (array ``(n_intervals, nu)``, a constant vector or a callable of
+        ``tau``) and ``statics`` (dict), or None (constant initial state, mid-range controls).
+        """
+        pr, lay = self.problem, self.layout
+        if isinstance(guess, Solution):
+            return self._guess_from_solution(guess)
+        guess = dict(guess or {})
+        s = np.array([
+            guess.get("statics", {}).get(v.name, v.guess if v.guess is not None
+                                          else 0.5 * (v.lower + v.upper))
+            for v in pr.statics
+        ], dtype=float)
+        if "phase_durations" in guess:
+            T = np.asarray(guess["phase_durations"], dtype=float).reshape(-1)
+        else:
+            tf = float(guess.get("tf", math.sqrt(pr.tf_bounds[0] * pr.tf_bounds[1])))
+            T = np.full(lay.n_phases, tf / lay.n_phases)
+        tnodes = np.concatenate([[0.0], np.cumsum(np.repeat(T / np.array(lay.N), lay.N))])
+        tau = tnodes / tnodes[-1] if tnodes[-1] > 0 else np.linspace(0, 1, lay.n_nodes)
+        xg = guess.get("x")
+        if xg is None:
+            x0 = np.asarray(as_sx_function(pr.initial_state)(s, p)).reshape(-1)
+            X = np.tile(x0, (lay.n_nodes, 1))
+        elif callable(xg):
+            X = np.array([np.asarray(xg(ti), dtype=float).reshape(-1) for ti in tau])
+        else:
+            X = np.asarray(xg, dtype=float).reshape(lay.n_nodes, pr.nx)
+        ug = guess.get("u")
+        mid = 0.5 * (pr.u_bounds[0] + pr.u_bounds[1])
+        if ug is None:
+            Uv = np.tile(mid, (lay.n_intervals, 1))
+        elif callable(ug):
+            tm = 0.5 * (tau[:-1] + tau[1:])
+            Uv = np.array([np.asarray(ug(ti), dtype=float).reshape(-1) for ti in tm])
+        else:
+            ua = np.asarray(ug, dtype=float)
+            Uv = (np.tile(ua.reshape(-1), (lay.n_intervals, 1)) if ua.size == pr.nu
+                  else ua.reshape(lay.n_intervals, pr.nu))
+        return lay.join(T, X, Uv, s)
+
+    def _guess_from_solution(self, sol: Solution) -> np.ndarray:
+        lay = self.layout
+        if len(sol.phase_durations) != lay.n_phases:
+            raise ParameterError("guess", "solution has a different number of phases")
+        T = np.asarray(sol.phase_durations, dtype=float)
+        Xs, Us = [], []
+        t_start = 0.0
+        for k in range(lay.n_phases):
+            tk = t_start + np.linspace(0.0, T[k], lay.N[k] + 1)
+            tm = 0.5 * (tk[:-1] + tk[1:])
+            Xs.append(sol.state(tk if k == 0 else tk[1:]))
+            Us.append(sol.control(tm))
+            t_start += T[k]
+        S = np.array([sol.statics[v.name] for v in self.problem.statics], dtype=float)
+        return lay.join(T, np.vstack(Xs), np.vstack(Us), S)
+
+    # ------------------------------------------------------------------ solve
+    def solve(
+        self,
+        parameters: dict[str, Any],
+        guess: Any = None,
+        *,
+        fix_statics: dict[str, float] | None = None,
+        warm_start: Solution | None = None,
+        raise_on_failure: bool = True,
+    ) -> Solution:
+        """Solve for given NLP parameters.
+
+        Parameters
+        ----------
+        parameters
+            ``{name: value}`` for every NLP parameter of the problem.
+        guess
+            Initial guess (see :meth:`initial_guess`). Ignored when ``warm_start`` is given.
+        fix_statics
+            Static variables held at given values (their bounds are collapsed; no rebuild).
+        warm_start
+            A previous solution of this same NLP: its primal and dual values start the solve.
+        raise_on_failure
+            Raise :class:`~castopt.errors.SolveError` unless the status is success (default);
+            with False the failed solution is returned with its status.
+        """
+        pr = self.problem
+        p = pr.parameter_vector(parameters)
+        lbw, ubw = self.built.lbw.copy(), self.built.ubw.copy()
+        sS = self.layout.slices()[3]
+        if fix_statics:
+            for name, value in fix_statics.items():
+                idx = [v.name for v in pr.statics].index(name) if name in \
+                    [v.name for v in pr.statics] else None
+                if idx is None:
+                    raise ParameterError(name, f"not a static variable of {pr.name}")
+                v = pr.statics[idx]
+                if not (v.lower <= value <= v.upper) or not math.isfinite(value):
+                    raise ParameterError(name, f"{value} outside [{v.lower}, {v.upper}]")
+                lbw[sS.start + idx] = ubw[sS.start + idx] = value
+        lam_x0 = lam_g0 = None
+        if warm_start is not None and "w" in warm_start.warm and \
+                warm_start.warm["w"].size == self.layout.size:
+            w0 = warm_start.warm["w"].copy()
+            lam_x0, lam_g0 = warm_start.warm["lam_x"], warm_start.warm["lam_g"]
+            if fix_statics:
+                w0[sS] = np.clip(w0[sS], lbw[sS], ubw[sS])
+        else:
+            w0 = self.initial_guess(p, guess)
+        raw = self.built.run(w0, p, lbw=lbw, ubw=ubw, lam_x0=lam_x0, lam_g0=lam_g0)
+        sol = self.to_solution(raw, parameters)
+        if raise_on_failure and not sol.success:
+            raise SolveError(f"{pr.name}: multiple shooting did not converge "
+                             f"({raw.return_status})", sol.status, sol)
+        return sol
+
+    def to_solution(self, raw: RawResult, parameters: dict[str, Any]) -> Solution:
+        """Shape a raw NLP result into a :class:`Solution`."""
+        pr, lay = self.problem, self.layout
+        T, X, U, S = lay.split(raw.w)
+        h = np.repeat(T / np.array(lay.N), lay.N)
+        t = np.concatenate([[0.0], np.cumsum(h)])
+        return Solution(
+            problem=pr.name,
+            status=raw.status,
+            return_status=raw.return_status,
+            tf=float(np.sum(T)),
+            t=t,
+            x=X.copy(),
+            u=U.copy(),
+            phase_of_interval=lay.phase_of_interval(),
+            phase_durations=T.copy(),
+            statics={v.name: float(S[i]) for i, v in enumerate(pr.statics)},
+            parameters={k: np.asarray(v, dtype=float) for k, v in parameters.items()},
+            cost=raw.f,
+            iterations=raw.iterations,
+            wall_time=raw.wall_time,
+            max_violation=raw.max_violation,
+            state_names=pr.states,
+            control_names=pr.controls,
+            method=self.method.describe(),
+            warm={"w": raw.w, "lam_x": raw.lam_x, "lam_g": raw.lam_g},
+        )

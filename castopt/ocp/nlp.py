@@ -1,0 +1,178 @@
+"""A transcribed NLP built once and solved many times (shared by every transcription).
+
+:class:`BuiltNLP` owns one IPOPT ``nlpsol`` (and, on demand, a second one configured for a
+primal-dual warm start), the variable and constraint bounds, and knows how to turn a raw NLP result
+into a :class:`~castopt.ocp.solution.Solution`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from castopt.ocp.status import SolveStatus
+
+
+@dataclass(frozen=True)
+class IpoptOptions:
+    """IPOPT settings of a transcription (part of a lookup table's digest).
+
+    Parameters
+    ----------
+    tol
+        IPOPT ``tol`` (convergence tolerance).
+    max_iter
+        Iteration limit.
+    constr_viol_tol
+        IPOPT ``constr_viol_tol``.
+    print_level
+        IPOPT verbosity (0: silent).
+    extra
+        Any further ``ipopt.*`` options.
+    """
+
+    tol: float = 1e-8
+    max_iter: int = 1000
+    constr_viol_tol: float = 1e-9
+    print_level: int = 0
+    extra: tuple[tuple[str, Any], ...] = ()
+
+    def as_dict(self, warm: bool = False) -> dict[str, Any]:
+        """CasADi ``nlpsol`` options."""
+        opts: dict[str, Any] = {
+            "expand": True,
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt.print_level": self.print_level,
+            "ipopt.sb": "yes",
+            "ipopt.tol": self.tol,
+            "ipopt.max_iter": self.max_iter,
+            "ipopt.constr_viol_tol": self.constr_viol_tol,
+        }
+        if warm:
+            opts.update({
+                "ipopt.warm_start_init_point": "yes",
+                "ipopt.warm_start_bound_push": 1e-9,
+                "ipopt.warm_start_mult_bound_push": 1e-9,
+                "ipopt.mu_init": 1e-6,
+            })
+        for key, value in self.extra:
+            opts[f"ipopt.{key}"] = value
+        return opts
+
+
+@dataclass
+class BuiltNLP:
+    """An NLP ``min f(w; p) s.t. lbg <= g(w; p) <= ubg, lbw <= w <= ubw`` with its solver.
+
+    Attributes
+    ----------
+    nlp
+        ``{"x": w, "p": p, "f": f, "g": g}`` (SX).
+    lbw, ubw, lbg, ubg
+        Bounds (``lbw``/``ubw`` are the defaults; a solve may tighten them, e.g. fixing statics).
+    options
+        IPOPT settings.
+    """
+
+    nlp: dict[str, ca.SX]
+    lbw: np.ndarray
+    ubw: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    options: IpoptOptions
+    _solvers: dict[bool, ca.Function] = field(default_factory=dict, repr=False)
+    build_time: float = 0.0
+
+    def solver(self, warm: bool = False) -> ca.Function:
+        """The IPOPT solver (built on first use, then reused)."""
+        if warm not in self._solvers:
+            t0 = time.perf_counter()
+            self._solvers[warm] = ca.nlpsol(
+                "castopt_nlp", "ipopt", self.nlp, self.options.as_dict(warm=warm)
+            )
+            self.build_time += time.perf_counter() - t0
+        return self._solvers[warm]
+
+    def run(
+        self,
+        w0: np.ndarray,
+        p: np.ndarray,
+        *,
+        lbw: np.ndarray | None = None,
+        ubw: np.ndarray | None = None,
+        lam_x0: np.ndarray | None = None,
+        lam_g0: np.ndarray | None = None,
+    ) -> RawResult:
+        """Solve once from ``w0`` with parameters ``p`` (dual warm start if multipliers given)."""
+        warm = lam_x0 is not None and lam_g0 is not None
+        solver = self.solver(warm=warm)
+        lbw_ = self.lbw if lbw is None else lbw
+        ubw_ = self.ubw if ubw is None else ubw
+        args: dict[str, Any] = {"x0": np.clip(w0, lbw_, ubw_), "p": p, "lbx": lbw_, "ubx": ubw_,
+                                "lbg": self.lbg, "ubg": self.ubg}
+        if warm:
+            args["lam_x0"] = lam_x0
+            args["lam_g0"] = lam_g0
+        t0 = time.perf_counter()
+        try:
+            res = solver(**args)
+            stats = solver.stats()
+        except RuntimeError as exc:  # evaluation errors inside the solver
+            n = w0.size
+            return RawResult(np.full(n, np.nan), np.nan, np.full(self.lbg.size, np.nan),
+                             np.zeros(n), np.zeros(self.lbg.size), SolveStatus.ERROR, str(exc),
+                             0, time.perf_counter() - t0, np.inf)
+        wall = time.perf_counter() - t0
+        w = np.asarray(res["x"]).reshape(-1)
+        g = np.asarray(res["g"]).reshape(-1)
+        viol = max(
+            float(np.max(np.maximum(self.lbg - g, 0.0), initial=0.0)),
+            float(np.max(np.maximum(g - self.ubg, 0.0), initial=0.0)),
+            float(np.max(np.maximum(lbw_ - w, 0.0), initial=0.0)),
+            float(np.max(np.maximum(w - ubw_, 0.0), initial=0.0)),
+        )
+        status = SolveStatus.from_casadi_stats(stats)
+        if not np.all(np.isfinite(w)):
+            status = SolveStatus.NUMERICAL_ERROR
+        return RawResult(
+            w=w,
+            f=float(res["f"]),
+            g=g,
+            lam_x=np.asarray(res["lam_x"]).reshape(-1),
+            lam_g=np.asarray(res["lam_g"]).reshape(-1),
+            status=status,
+            return_status=str(stats.get("return_status", "")),
+            iterations=int(stats.get("iter_count", 0)),
+            wall_time=wall,
+            max_violation=viol,
+        )
+
+
+@dataclass
+class RawResult:
+    """What one NLP solve returned, before it is shaped into a Solution."""
+
+    w: np.ndarray
+    f: float
+    g: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    status: SolveStatus
+    return_status: str
+    iterations: int
+    wall_time: float
+    max_violation: float
+
+
+def sx_call(f: ca.Function | None, *args: Any) -> Any:
+    """Call an optional CasADi function (None -> None)."""
+    return None if f is None else f(*args)
+
+
+Guess = dict[str, Any] | Callable[..., Any]

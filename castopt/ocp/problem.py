@@ -1,0 +1,192 @@
+"""Passive description of a (multi-phase) free-final-time optimal-control problem.
+
+An :class:`OptimalControlProblem` says *what* is optimised; it knows nothing about how it is
+transcribed (see :mod:`castopt.ocp.multiple_shooting`). All functions are CasADi Functions with the
+fixed signatures below, where ``s`` are the static decision variables (e.g. a throwing angle) and
+``p`` the NLP parameters (e.g. initial state and target), both column vectors:
+
+=====================  =====================================  ==============================
+member                 signature                              meaning
+=====================  =====================================  ==============================
+phase ``dynamics``     ``(x, u, s, p) -> xdot``               ODE of the phase
+phase ``path``         ``(x, u, s, p) -> h``                  ``h >= 0`` at every node
+phase ``end``          ``(x, s, p) -> e``                     ``e == 0`` at the phase's end
+``initial_state``      ``(s, p) -> x0``                       ``x(0) == x0``
+``terminal_constraint````(xf, s, p) -> c``                    ``c == 0`` at ``tf``
+``terminal_cost``      ``(xf, tf, s, p) -> J``                scalar
+``running_cost``       ``(x, u, s, p) -> L``                  integrated over ``[0, tf]``
+=====================  =====================================  ==============================
+
+The objective is ``tf`` (when ``minimize_time``) + terminal cost + integral of the running cost.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from castopt.errors import ParameterError
+
+
+def _bounds(name: str, lo: Sequence[float], hi: Sequence[float], n: int) -> tuple[np.ndarray, ...]:
+    lo_a = np.asarray(lo, dtype=float).reshape(-1)
+    hi_a = np.asarray(hi, dtype=float).reshape(-1)
+    if lo_a.size != n or hi_a.size != n:
+        raise ParameterError(name, f"expected {n} lower and upper bounds, got {lo_a.size}, {hi_a.size}")
+    if np.any(np.isnan(lo_a)) or np.any(np.isnan(hi_a)):
+        raise ParameterError(name, "bounds must not be NaN")
+    if np.any(lo_a > hi_a):
+        raise ParameterError(name, f"lower bound above upper bound: {lo_a} > {hi_a}")
+    return lo_a, hi_a
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of the motion: its dynamics, its path constraints and its end conditions.
+
+    Parameters
+    ----------
+    dynamics
+        ``(x, u, s, p) -> xdot``.
+    path
+        Optional ``(x, u, s, p) -> h`` with ``h >= 0`` imposed at every node of the phase.
+    end
+        Optional ``(x, s, p) -> e`` with ``e == 0`` at the end of the phase (e.g. a crossing).
+    duration_bounds
+        Allowed duration of the phase (the total is also bounded by the problem's tf bounds).
+    name
+        Label used in reports.
+    """
+
+    dynamics: ca.Function
+    path: ca.Function | None = None
+    end: ca.Function | None = None
+    duration_bounds: tuple[float, float] = (0.0, math.inf)
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class StaticVariable:
+    """A time-invariant decision variable (e.g. the throwing angle) with bounds and a guess."""
+
+    name: str
+    lower: float
+    upper: float
+    guess: float | None = None
+
+
+@dataclass(frozen=True)
+class OptimalControlProblem:
+    """A free-final-time optimal-control problem (possibly multi-phase).
+
+    Parameters
+    ----------
+    name
+        Problem name (used in reports and table digests).
+    states, controls
+        Names of the state and control components.
+    phases
+        One or more :class:`Phase`; states are continuous across phase boundaries.
+    x_bounds, u_bounds
+        ``(lower, upper)`` arrays for the states and controls (``±inf`` allowed for states).
+    tf_bounds
+        ``(tf_min, tf_max)`` with ``0 < tf_min <= tf_max`` (tf_max may be finite only).
+    initial_state
+        ``(s, p) -> x0``.
+    parameters
+        ``{name: size}`` of the NLP parameters, in the order of the vector ``p``.
+    statics
+        The static decision variables (vector ``s`` in that order).
+    terminal_constraint, terminal_cost, running_cost
+        Optional functions, see the module docstring.
+    minimize_time
+        Add ``tf`` to the objective.
+    """
+
+    name: str
+    states: tuple[str, ...]
+    controls: tuple[str, ...]
+    phases: tuple[Phase, ...]
+    x_bounds: tuple[np.ndarray, np.ndarray]
+    u_bounds: tuple[np.ndarray, np.ndarray]
+    tf_bounds: tuple[float, float]
+    initial_state: ca.Function
+    parameters: dict[str, int] = field(default_factory=dict)
+    statics: tuple[StaticVariable, ...] = ()
+    terminal_constraint: ca.Function | None = None
+    terminal_cost: ca.Function | None = None
+    running_cost: ca.Function | None = None
+    minimize_time: bool = False
+
+    def __post_init__(self) -> None:
+        nx, nu = len(self.states), len(self.controls)
+        object.__setattr__(self, "x_bounds", _bounds("x_bounds", *self.x_bounds, nx))
+        object.__setattr__(self, "u_bounds", _bounds("u_bounds", *self.u_bounds, nu))
+        if not np.all(np.isfinite(self.u_bounds[0])) or not np.all(np.isfinite(self.u_bounds[1])):
+            raise ParameterError("u_bounds", "control bounds must be finite")
+        tf_min, tf_max = (float(v) for v in self.tf_bounds)
+        if not (math.isfinite(tf_min) and tf_min > 0):
+            raise ParameterError("tf_min", f"must be finite and > 0, got {tf_min}")
+        if not (math.isfinite(tf_max) and tf_max >= tf_min):
+            raise ParameterError("tf_max", f"must be finite and >= tf_min = {tf_min}, got {tf_max}")
+        object.__setattr__(self, "tf_bounds", (tf_min, tf_max))
+        if not self.phases:
+            raise ParameterError("phases", "at least one phase is needed")
+        if not self.minimize_time and self.terminal_cost is None and self.running_cost is None:
+            raise ParameterError("objective", "set minimize_time, a terminal cost or a running cost")
+        for s in self.statics:
+            if not (math.isfinite(s.lower) and math.isfinite(s.upper) and s.lower <= s.upper):
+                raise ParameterError(f"statics.{s.name}", "bounds must be finite, lower <= upper")
+
+    @property
+    def nx(self) -> int:
+        """Number of states."""
+        return len(self.states)
+
+    @property
+    def nu(self) -> int:
+        """Number of controls."""
+        return len(self.controls)
+
+    @property
+    def ns(self) -> int:
+        """Number of static decision variables."""
+        return len(self.statics)
+
+    @property
+    def np_(self) -> int:
+        """Length of the parameter vector."""
+        return int(sum(self.parameters.values()))
+
+    def parameter_vector(self, values: dict[str, object]) -> np.ndarray:
+        """Pack ``{name: value}`` into the parameter vector ``p``, checking names, sizes, finiteness."""
+        missing = [k for k in self.parameters if k not in values]
+        if missing:
+            raise ParameterError(missing[0], f"parameter missing; {self.name} needs {list(self.parameters)}")
+        unknown = [k for k in values if k not in self.parameters]
+        if unknown:
+            raise ParameterError(unknown[0], f"unknown parameter; {self.name} has {list(self.parameters)}")
+        parts = []
+        for key, size in self.parameters.items():
+            v = np.asarray(values[key], dtype=float).reshape(-1)
+            if v.size != size:
+                raise ParameterError(key, f"expected {size} value(s), got {v.size}")
+            if not np.all(np.isfinite(v)):
+                raise ParameterError(key, f"must be finite, got {v.tolist()}")
+            parts.append(v)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def statics_vector(self, values: dict[str, float] | None) -> np.ndarray | None:
+        """Pack static-variable values (guesses or fixed values) into ``s``; None if not given."""
+        if values is None:
+            return None
+        out = []
+        for s in self.statics:
+            if s.name not in values:
+                raise ParameterError(s.name, "static variable value missing")
+            out.append(float(values[s.name]))
+        return np.asarray(out)

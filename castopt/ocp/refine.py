@@ -1,0 +1,409 @@
+"""Bang-bang refinement: exact switching times from a multiple-shooting solution.
+
+A multiple-shooting solution of a time-optimal problem with bounded controls resolves switches only
+to the grid: the controls sit at their bounds except on one or two *transition* intervals. From such
+a solution :func:`detect_structure` reads the arc structure (per control, the sequence of levels, and
+per arc its phase); :class:`SwitchingTimeRefinement` then solves the *switching-time problem* whose
+unknowns are the arc durations (plus the static variables), each arc integrated accurately (RK4 on
+``segments`` shooting segments of ``substeps`` steps each). Its result has switching times and ``tf``
+exact to solver precision for the detected structure.
+
+A structure that is not bang-bang — a control at intermediate values for longer than a transition
+(a singular arc), or more switches than a limit (chattering) — is reported, not forced: the result
+has status :attr:`~castopt.ocp.status.SolveStatus.NOT_BANG_BANG` and the reason in ``message``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from castopt.errors import SolveError
+from castopt.ocp.integrators import as_sx_function, step_function
+from castopt.ocp.nlp import BuiltNLP, IpoptOptions
+from castopt.ocp.problem import OptimalControlProblem
+from castopt.ocp.solution import ControlArc, Solution
+from castopt.ocp.status import SolveStatus
+
+
+@dataclass(frozen=True)
+class ArcStructure:
+    """The arc structure read off a solution.
+
+    Attributes
+    ----------
+    levels
+        ``(n_arcs, nu)`` control values of each arc (each at a bound).
+    phases
+        Phase index of each arc.
+    durations
+        Estimated duration of each arc (from the grid solution).
+    bang_bang
+        False when a singular arc or chattering was found.
+    reason
+        Why the structure is not bang-bang (empty otherwise).
+    """
+
+    levels: np.ndarray
+    phases: np.ndarray
+    durations: np.ndarray
+    bang_bang: bool = True
+    reason: str = ""
+
+    def signature(self) -> tuple:
+        """Hashable key of the structure (levels and phases, not durations)."""
+        return (tuple(map(tuple, np.round(self.levels, 12))), tuple(int(k) for k in self.phases))
+
+
+def _control_breakpoints(
+    u: np.ndarray, h: np.ndarray, lo: float, hi: float, level_tol: float, max_transition: int,
+) -> tuple[list[tuple[float, float]], str]:
+    """Piecewise-constant bang-bang reading of one control on one phase.
+
+    Returns ``([(level, duration), ...], reason)``; ``reason`` is non-empty when the control is
+    not bang-bang on this phase.
+    """
+    span = hi - lo
+    cls = np.where(np.abs(u - lo) <= level_tol * span, 0,
+                   np.where(np.abs(u - hi) <= level_tol * span, 1, -1))
+    runs: list[tuple[int, int, int]] = []  # (class, start, stop)
+    start = 0
+    for i in range(1, len(u) + 1):
+        if i == len(u) or cls[i] != cls[start]:
+            runs.append((int(cls[start]), start, i))
+            start = i
+    level = {0: lo, 1: hi}
+    pieces: list[tuple[float, float]] = []
+    for r, (c, a, b) in enumerate(runs):
+        dur = float(np.sum(h[a:b]))
+        if c >= 0:
+            pieces.append((level[c], dur))
+            continue
+        if b - a > max_transition:
+            t0 = float(np.sum(h[:a]))
+            return [], (f"intermediate values on {b - a} consecutive intervals from t = {t0:.6g} "
+                        f"over {dur:.6g} (singular arc?)")
+        left = runs[r - 1][0] if r > 0 else None
+        right = runs[r + 1][0] if r + 1 < len(runs) else None
+        if left is None and right is None:
+            return [], "control never reaches a bound on this phase"
+        if left is None:
+            left = 1 - right
+        if right is None:
+            right = 1 - left
+        integral = float(np.sum(u[a:b] * h[a:b]))
+        if left != right:
+            lv, rv = level[left], level[right]
+            d_left = min(max((integral - rv * dur) / (lv - rv), 0.0), dur)
+            pieces += [(lv, d_left), (rv, dur - d_left)]
+        else:
+            lv, ov = level[left], level[1 - left]
+            d_blip = min(max((integral - lv * dur) / (ov - lv), 0.0), dur)
+            pieces += [(lv, 0.5 * (dur - d_blip)), (ov, d_blip), (lv, 0.5 * (dur - d_blip))]
+    # merge equal neighbours and drop empty pieces
+    merged: list[tuple[float, float]] = []
+    for lv, d in pieces:
+        if d <= 0.0:
+            continue
+        if merged and merged[-1][0] == lv:
+            merged[-1] = (lv, merged[-1][1] + d)
+        else:
+            merged.append((lv, d))
+    return merged, ""
+
+
+def detect_structure(
+    problem: OptimalControlProblem,
+    solution: Solution,
+    *,
+    level_tol: float = 1e-3,
+    max_transition: int = 2,
+    max_switches: int | None = None,
+    min_arc: float = 1e-9,
+) -> ArcStructure:
+    """Read the bang-bang arc structure of a grid solution.
+
+    Parameters
+    ----------
+    problem, solution
+        The problem and a (multiple-shooting) solution of it.
+    level_tol
+        A control within ``level_tol * (upper - lower)`` of a bound is at that bound.
+    max_transition
+        Longest run of intermediate intervals taken as a switch (longer: singular arc).
+    max_switches
+        More switches than this (over all controls) is chattering; default: a third of the
+        intervals.
+    min_arc
+        Arcs shorter than ``min_arc * tf`` are absorbed by their neighbours.
+    """
+    lo, hi = problem.u_bounds
+    n_int = len(solution.u)
+    max_switches = max_switches if max_switches is not None else max(4, n_int // 3)
+    h = np.diff(solution.t)
+    all_levels: list[np.ndarray] = []
+    all_phases: list[int] = []
+    all_durs: list[float] = []
+    n_switch = 0
+    for k in range(len(solution.phase_durations)):
+        idx = np.flatnonzero(solution.phase_of_interval == k)
+        Tk = float(solution.phase_durations[k])
+        per_control: list[list[tuple[float, float]]] = []
+        for j in range(problem.nu):
+            if Tk <= min_arc * max(solution.tf, 1e-300):
+                uj = solution.u[idx, j]
+                mean = float(np.mean(uj)) if len(uj) else lo[j]
+                per_control.append([(hi[j] if mean > 0.5 * (lo[j] + hi[j]) else lo[j], Tk)])
+                continue
+            pieces, reason = _control_breakpoints(solution.u[idx, j], h[idx], lo[j], hi[j],
+                                                  level_tol, max_transition)
+            if reason:
+                name = problem.controls[j]
+                return ArcStructure(np.zeros((0, problem.nu)), np.zeros(0, int), np.zeros(0),
+                                    False, f"{name}, phase {k}: {reason}")
+            n_switch += len(pieces) - 1
+            per_control.append(pieces)
+        # merge the breakpoints of all controls
+        cuts = sorted({0.0, Tk, *(
+            float(t) for pcs in per_control for t in np.cumsum([d for _, d in pcs])[:-1])})
+        segs: list[tuple[np.ndarray, float]] = []
+        for a, b in zip(cuts[:-1], cuts[1:], strict=False):
+            mid = 0.5 * (a + b)
+            lv = []
+            for pcs in per_control:
+                ends = np.cumsum([d for _, d in pcs])
+                lv.append(pcs[min(int(np.searchsorted(ends, mid)), len(pcs) - 1)][0])
+            segs.append((np.array(lv), b - a))
+        # absorb tiny segments into their neighbour
+        tiny = min_arc * max(solution.tf, 1e-300)
+        cleaned: list[tuple[np.ndarray, float]] = []
+        for lv, d in segs:
+            if cleaned and (d < tiny or np.array_equal(cleaned[-1][0], lv)):
+                cleaned[-1] = (cleaned[-1][0], cleaned[-1][1] + d)
+            else:
+                cleaned.append((lv, d))
+        if len(cleaned) > 1 and cleaned[0][1] < tiny:
+            cleaned[1] = (cleaned[1][0], cleaned[1][1] + cleaned[0][1])
+            cleaned.pop(0)
+        for lv, d in cleaned:
+            all_levels.append(lv)
+            all_phases.append(k)
+            all_durs.append(d)
+    if n_switch > max_switches:
+        return ArcStructure(np.array(all_levels), np.array(all_phases), np.array(all_durs), False,
+                            f"{n_switch} switches on {n_int} intervals (chattering?)")
+    return ArcStructure(np.array(all_levels), np.array(all_phases, dtype=int),
+                        np.array(all_durs))
+
+
+@dataclass
+class SwitchingTimeRefinement:
+    """Switching-time optimisation for a fixed arc structure (NLPs cached per structure).
+
+    Parameters
+    ----------
+    segments
+        Shooting segments per arc.
+    substeps
+        RK4 steps per segment.
+    ipopt
+        IPOPT settings of the switching-time NLP (tight by default).
+    level_tol, max_transition, max_switches
+        Passed to :func:`detect_structure`.
+    """
+
+    segments: int = 4
+    substeps: int = 25
+    ipopt: IpoptOptions = field(default_factory=lambda: IpoptOptions(
+        tol=1e-13, constr_viol_tol=1e-13, max_iter=200))
+    level_tol: float = 1e-3
+    max_transition: int = 2
+    max_switches: int | None = None
+    _cache: dict[tuple, tuple[OptimalControlProblem, BuiltNLP]] = field(
+        default_factory=dict, repr=False)
+
+    def options(self) -> dict[str, Any]:
+        """Canonical options (for digests)."""
+        return {"method": "switching_time", "segments": self.segments,
+                "substeps": self.substeps, "ipopt": self.ipopt.as_dict(),
+                "level_tol": self.level_tol, "max_transition": self.max_transition}
+
+    def _build(self, problem: OptimalControlProblem, st: ArcStructure) -> BuiltNLP:
+        pr = problem
+        nx, nu, ns, npar = pr.nx, pr.nu, pr.ns, pr.np_
+        n_arcs, G = len(st.phases), self.segments
+        n_nodes = n_arcs * G + 1
+        w = ca.SX.sym("w", n_arcs + n_nodes * nx + ns)
+        p = ca.SX.sym("p", npar)
+        D = w[:n_arcs]
+        X = ca.reshape(w[n_arcs:n_arcs + n_nodes * nx], nx, n_nodes)
+        S = w[n_arcs + n_nodes * nx:]
+        g, lbg, ubg = [], [], []
+
+        def add(expr: ca.SX, lo: float = 0.0, hi: float = 0.0) -> None:
+            g.append(expr)
+            lbg.append(np.full(expr.numel(), lo))
+            ubg.append(np.full(expr.numel(), hi))
+
+        add(X[:, 0] - as_sx_function(pr.initial_state)(S, p))
+        steps = {k: step_function(ph.dynamics, nx, nu, ns, npar, pr.running_cost, "rk4",
+                                  self.substeps) for k, ph in enumerate(pr.phases)}
+        running = ca.SX(0)
+        for a in range(n_arcs):
+            k = int(st.phases[a])
+            ua = ca.DM(st.levels[a])
+            path = as_sx_function(pr.phases[k].path) if pr.phases[k].path is not None else None
+            for i in range(G):
+                j = a * G + i
+                xn, q = steps[k](X[:, j], ua, D[a] / G, S, p)
+                add(xn - X[:, j + 1])
+                running = running + q
+                if path is not None:
+                    add(path(X[:, j + 1], ua, S, p), 0.0, math.inf)
+            last_of_phase = a + 1 == n_arcs or int(st.phases[a + 1]) != k
+            if last_of_phase and pr.phases[k].end is not None:
+                add(as_sx_function(pr.phases[k].end)(X[:, (a + 1) * G], S, p))
+        tf = ca.sum1(D)
+        add(tf, *pr.tf_bounds)
+        for k, ph in enumerate(pr.phases):
+            mask = ca.DM([1.0 if int(q) == k else 0.0 for q in st.phases])
+            lo, hi = ph.duration_bounds
+            if lo > 0 or math.isfinite(hi):
+                add(ca.dot(mask, D), lo, hi)
+        if pr.terminal_constraint is not None:
+            add(as_sx_function(pr.terminal_constraint)(X[:, -1], S, p))
+        J = running
+        if pr.minimize_time:
+            J = J + tf
+        if pr.terminal_cost is not None:
+            J = J + as_sx_function(pr.terminal_cost)(X[:, -1], tf, S, p)
+        lbw = np.concatenate([np.zeros(n_arcs), np.tile(pr.x_bounds[0], n_nodes),
+                              [s.lower for s in pr.statics]])
+        ubw = np.concatenate([np.full(n_arcs, pr.tf_bounds[1]), np.tile(pr.x_bounds[1], n_nodes),
+                              [s.upper for s in pr.statics]])
+        # IPOPT treats a problem with as many equalities as variables as a square system and
+        # ignores the objective; one with more refuses it. Both happen when a structure is
+        # degenerate (a free arc, or a switch that coincides with a phase boundary). Free
+        # dummy variables z with cost z'z/2 keep the problem non-square: they vanish at the
+        # solution and leave it unchanged, but the objective keeps acting on free durations.
+        gg = ca.vertcat(*g)
+        lbg_a, ubg_a = np.concatenate(lbg), np.concatenate(ubg)
+        n_eq = int(np.sum(lbg_a == ubg_a))
+        n_dummy = max(1, n_eq - w.numel() + 1)
+        z = ca.SX.sym("z", n_dummy)
+        J = J + 0.5 * ca.sumsqr(z)
+        lbw = np.concatenate([lbw, np.full(n_dummy, -np.inf)])
+        ubw = np.concatenate([ubw, np.full(n_dummy, np.inf)])
+        return BuiltNLP({"x": ca.vertcat(w, z), "p": p, "f": J, "g": gg}, lbw, ubw,
+                        lbg_a, ubg_a, self.ipopt)
+
+    def nlp_for(self, problem: OptimalControlProblem, st: ArcStructure) -> BuiltNLP:
+        """The switching-time NLP of a structure (built once per problem and structure)."""
+        key = (id(problem), st.signature())
+        if key not in self._cache:
+            self._cache[key] = (problem, self._build(problem, st))
+        return self._cache[key][1]
+
+    def refine(
+        self,
+        problem: OptimalControlProblem,
+        solution: Solution,
+        *,
+        structure: ArcStructure | None = None,
+        fix_statics: dict[str, float] | None = None,
+        raise_on_failure: bool = True,
+    ) -> Solution:
+        """Refine ``solution`` to exact switching times.
+
+        Parameters
+        ----------
+        problem
+            The problem ``solution`` solves.
+        solution
+            A grid solution (e.g. from multiple shooting), ideally successful.
+        structure
+            The arc structure to impose; default: :func:`detect_structure` of ``solution``.
+        fix_statics
+            Static variables held at given values.
+        raise_on_failure
+            Raise :class:`SolveError` unless the refinement succeeded.
+
+        Returns
+        -------
+        Solution
+            With exact ``tf``, ``arcs``, node states at arc/segment boundaries and piecewise
+            constant controls; status ``not_bang_bang`` (with the reason) if the structure is
+            not bang-bang.
+        """
+        st = structure or detect_structure(problem, solution, level_tol=self.level_tol,
+                                           max_transition=self.max_transition,
+                                           max_switches=self.max_switches)
+        if not st.bang_bang:
+            failed = Solution(**{**solution.__dict__, "status": SolveStatus.NOT_BANG_BANG,
+                                 "message": st.reason, "method": "switching_time"})
+            if raise_on_failure:
+                raise SolveError(f"{problem.name}: structure is not bang-bang: {st.reason}",
+                                 failed.status, failed)
+            return failed
+        nlp = self.nlp_for(problem, st)
+        p = problem.parameter_vector(solution.parameters)
+        G = self.segments
+        n_arcs = len(st.phases)
+        t_nodes = np.concatenate([[0.0], np.cumsum(np.repeat(st.durations / G, G))])
+        X0 = solution.state(t_nodes)
+        S0 = np.array([solution.statics[v.name] for v in problem.statics], dtype=float)
+        n_dummy = nlp.lbw.size - (n_arcs + X0.size + S0.size)
+        w0 = np.concatenate([st.durations, X0.ravel(), S0, np.zeros(n_dummy)])
+        lbw, ubw = nlp.lbw.copy(), nlp.ubw.copy()
+        s_start = n_arcs + X0.size
+        if fix_statics:
+            names = [v.name for v in problem.statics]
+            for name, value in fix_statics.items():
+                i = names.index(name)
+                lbw[s_start + i] = ubw[s_start + i] = value
+        raw = nlp.run(w0, p, lbw=lbw, ubw=ubw)
+        D = raw.w[:n_arcs]
+        X = raw.w[n_arcs:n_arcs + (n_arcs * G + 1) * problem.nx].reshape(-1, problem.nx)
+        S = raw.w[s_start:s_start + problem.ns]
+        starts = np.concatenate([[0.0], np.cumsum(D)])
+        arcs = tuple(ControlArc(tuple(float(v) for v in st.levels[a]), int(st.phases[a]),
+                                float(starts[a]), float(starts[a + 1])) for a in range(n_arcs))
+        t = np.concatenate([[0.0], np.cumsum(np.repeat(D / G, G))])
+        phase_durs = np.array([float(np.sum(D[st.phases == k]))
+                               for k in range(len(problem.phases))])
+        refined = Solution(
+            problem=problem.name,
+            status=raw.status,
+            return_status=raw.return_status,
+            tf=float(np.sum(D)),
+            t=t,
+            x=X,
+            u=np.repeat(st.levels, G, axis=0),
+            phase_of_interval=np.repeat(st.phases, G),
+            phase_durations=phase_durs,
+            statics={v.name: float(S[i]) for i, v in enumerate(problem.statics)},
+            parameters=dict(solution.parameters),
+            cost=raw.f,
+            iterations=raw.iterations,
+            wall_time=raw.wall_time,
+            max_violation=raw.max_violation,
+            state_names=problem.states,
+            control_names=problem.controls,
+            method=f"switching_time(arcs={n_arcs}, segments={G}, rk4 x{self.substeps})",
+            arcs=arcs,
+        )
+        if raise_on_failure and not refined.success:
+            raise SolveError(f"{problem.name}: switching-time refinement failed "
+                             f"({raw.return_status})", refined.status, refined)
+        return refined
+
+
+def refine_switching(problem: OptimalControlProblem, solution: Solution,
+                     refinement: SwitchingTimeRefinement | None = None,
+                     **kwargs: Any) -> Solution:
+    """Refine a grid solution to exact switching times (see :class:`SwitchingTimeRefinement`)."""
+    return (refinement or SwitchingTimeRefinement()).refine(problem, solution, **kwargs)
