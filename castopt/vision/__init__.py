@@ -1,1 +1,62 @@
-"""castopt.vision."""
+"""Vision: camera model, synthetic frames, detection, homography calibration, target tracking.
+
+The closed loop uses three objects::
+
+    from castopt.vision import CameraModel, Renderer, Tracker, ConstantVelocityFilter
+
+    camera = CameraModel()                        # 640x480, f = 480 px, 3 m in front of the plane
+    renderer = Renderer(camera)                   # red markers at DEFAULT_MARKERS
+    tracker = Tracker(camera=camera)              # markers default to the same layout
+    cv_filter = ConstantVelocityFilter()
+
+    frame = renderer.render((1.2, 0.8), seed=k)   # BGR uint8 (480, 640, 3)
+    result = tracker.process(frame, timestamp=t)  # TrackResult
+    if result.ok:                                 # status is TrackStatus.OK
+        cv_filter.update(result.timestamp, result.position)   # or cv_filter.observe(result)
+    estimate = cv_filter.predict(t_now)           # Prediction: position, velocity, sigma
+
+* ``result.position`` is ``(x, y)`` in world metres (x from the robot base, y up, ground 0) and is
+  ``None`` whenever ``result.status`` is not OK (``target_lost``, ``ambiguous``, ``occluded``,
+  ``calibration_failed``, ``bad_frame``); ``result.message`` says why.
+* The tracker calibrates on the first frame and reuses that homography;
+  ``tracker.calibrate(frame)`` re-calibrates from any frame whose markers are visible, and
+  ``TrackerConfig(recalibrate="every_frame")`` does so on every frame.
+* Sources (``SyntheticSource``, ``VideoFileSource``, ``CameraSource``) are iterables of
+  ``(timestamp, frame)``.
+
+Modules: :mod:`~castopt.vision.camera` (pinhole + radial distortion, pose),
+:mod:`~castopt.vision.render` (synthetic frames), :mod:`~castopt.vision.detect` (segmentation,
+contours, sub-pixel centroids), :mod:`~castopt.vision.calibrate` (marker matching, homography),
+:mod:`~castopt.vision.track` (per-frame tracker, statuses),
+:mod:`~castopt.vision.constant_velocity` (filter), :mod:`~castopt.vision.sources`.
+"""
+
+from castopt.vision.calibrate import Calibration, CalibrationError, calibrate, fit_homography
+from castopt.vision.camera import CameraModel
+from castopt.vision.constant_velocity import ConstantVelocityFilter, Prediction
+from castopt.vision.detect import BLUE_TARGET, RED_MARKER, Blob, ColourRange, detect_blobs
+from castopt.vision.render import (
+    DEFAULT_MARKERS,
+    WORKSPACE,
+    Box,
+    Disc,
+    Renderer,
+    SceneOptions,
+    random_targets,
+)
+from castopt.vision.sources import (
+    CameraSource,
+    FrameSource,
+    SyntheticSource,
+    VideoFileSource,
+    write_video,
+)
+from castopt.vision.track import Tracker, TrackerConfig, TrackResult, TrackStatus
+
+__all__ = [
+    "BLUE_TARGET", "DEFAULT_MARKERS", "RED_MARKER", "WORKSPACE", "Blob", "Box", "Calibration",
+    "CalibrationError", "CameraModel", "CameraSource", "ColourRange", "ConstantVelocityFilter",
+    "Disc", "FrameSource", "Prediction", "Renderer", "SceneOptions", "SyntheticSource",
+    "TrackResult", "TrackStatus", "Tracker", "TrackerConfig", "VideoFileSource", "calibrate",
+    "detect_blobs", "fit_homography", "random_targets", "write_video",
+]
