@@ -1,0 +1,106 @@
+"""The build journal: every finished batch as its own file, written atomically.
+
+A build of ``table.h5`` keeps ``table.h5.journal/``: ``meta.json`` (the spec, its digest, when and
+by which command the build started) and one ``batch_<id>.npz`` per finished batch. Each file is
+written to a temporary name, fsynced and renamed into place, so it is either absent or whole
+whatever kills the process and whenever. The journal is the build's memory: ``--resume``
+rebuilds the HDF5 file from it (an HDF5 file caught mid-write by SIGKILL may be unreadable) and
+solves only the batches it lacks. It is removed once the table is marked complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that ``path`` is never seen half-written."""
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+class Journal:
+    """The journal directory of one table file.
+
+    Parameters
+    ----------
+    table_path
+        The table being built; the journal is ``<table_path>.journal``.
+    """
+
+    def __init__(self, table_path: str | Path) -> None:
+        self.table_path = Path(table_path)
+        self.dir = self.table_path.with_name(self.table_path.name + ".journal")
+
+    @property
+    def meta_path(self) -> Path:
+        """``meta.json`` inside the journal."""
+        return self.dir / "meta.json"
+
+    def exists(self) -> bool:
+        """True when a journal with its meta file is present."""
+        return self.meta_path.is_file()
+
+    def start(self, meta: dict[str, Any]) -> None:
+        """Start a fresh journal (any old one is removed)."""
+        self.remove()
+        self.dir.mkdir(parents=True)
+        atomic_write_bytes(self.meta_path, json.dumps(meta, indent=1).encode())
+
+    def meta(self) -> dict[str, Any]:
+        """The journal's meta data."""
+        return json.loads(self.meta_path.read_text())
+
+    def update_meta(self, meta: dict[str, Any]) -> None:
+        """Replace the meta data (atomically)."""
+        atomic_write_bytes(self.meta_path, json.dumps(meta, indent=1).encode())
+
+    def write_batch(self, batch_id: int, arrays: dict[str, np.ndarray]) -> None:
+        """Record one finished batch."""
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+        atomic_write_bytes(self.dir / f"batch_{batch_id:07d}.npz", buf.getvalue())
+
+    def batches(self) -> dict[int, dict[str, np.ndarray]]:
+        """Every recorded batch ``{batch_id: arrays}`` (unreadable files are skipped)."""
+        out: dict[int, dict[str, np.ndarray]] = {}
+        if not self.dir.is_dir():
+            return out
+        for path in sorted(self.dir.glob("batch_*.npz")):
+            try:
+                bid = int(path.stem.split("_")[1])
+                with np.load(path, allow_pickle=False) as data:
+                    out[bid] = {k: data[k] for k in data.files}
+            except (OSError, ValueError, zipfile.BadZipFile, KeyError, EOFError):
+                continue  # cannot happen with atomic writes; solved again if it does
+        return out
+
+    def remove(self) -> None:
+        """Delete the journal directory."""
+        if self.dir.exists():
+            shutil.rmtree(self.dir)

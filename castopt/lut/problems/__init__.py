@@ -1,0 +1,1 @@
+"""One table problem adapter per module (registered in :data:`castopt.lut.adapters.ADAPTERS`)."""
