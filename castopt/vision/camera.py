@@ -215,4 +215,5 @@ class CameraModel:
         """Pixel footprint (metres) at the image centre."""
         c = np.array([[self.cx, self.cy], [self.cx + 1.0, self.cy], [self.cx, self.cy + 1.0]])
         w = self.back_project(c)
-        return float(math.sqrt(abs(np.cross(w[1] - w[0], w[2] - w[0]))))
+        a, b = w[1] - w[0], w[2] - w[0]
+        return float(math.sqrt(abs(a[0] * b[1] - a[1] * b[0])))
