@@ -140,11 +140,17 @@ class TableAdapter(ABC):
         """A worker for this process (builds its NLPs once)."""
 
     # ------------------------------------------------------------------ queries
-    def to_grid(self, query: np.ndarray, attrs: Mapping[str, Any]) -> tuple[np.ndarray, Any]:
-        """Map a query in problem coordinates to a grid point (default: identity)."""
+    @classmethod
+    def to_grid(cls, query: np.ndarray, attrs: Mapping[str, Any]) -> tuple[np.ndarray, Any]:
+        """Map a query in problem coordinates to a grid point (default: identity).
+
+        ``attrs`` are the table's root attributes. Returns the grid point and a context handed
+        to :meth:`from_grid`. Must not need casadi (it runs at query time).
+        """
         return np.asarray(query, dtype=float), None
 
-    def from_grid(self, entry: dict[str, np.ndarray], context: Any,
+    @classmethod
+    def from_grid(cls, entry: dict[str, np.ndarray], context: Any,
                   attrs: Mapping[str, Any]) -> dict[str, np.ndarray]:
         """Map an interpolated entry back to problem coordinates (default: identity)."""
         return entry

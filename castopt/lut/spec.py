@@ -111,15 +111,9 @@ class BuildSpec:
     def canonical(self) -> str:
         """Canonical JSON of everything that determines the table's contents."""
         ad = self.table_adapter
-        return json.dumps({
-            "schema_version": SCHEMA_VERSION,
-            "adapter": self.adapter,
-            "adapter_version": ad.version,
-            "problem": json.loads(self.problem_file.canonical()),
-            "options": ad.options,
-            "batch_size": self.batch_size,
-            "axes": [{"name": a.name, "values": list(a.values)} for a in self.axes],
-        }, sort_keys=True)
+        return canonical_from_parts(self.adapter, ad.version, self.problem_file.canonical(),
+                                    ad.options, self.batch_size,
+                                    [(a.name, a.values) for a in self.axes])
 
     def digest(self) -> str:
         """SHA-256 (hex) of :meth:`canonical`."""
@@ -146,6 +140,21 @@ class BuildSpec:
         return cls(d["name"], d["adapter"], d["problem"], int(d["batch_size"]), axes,
                    dict(d["options"]), dict(d["problem_overrides"]), d.get("description", ""),
                    d.get("source", "<json>"))
+
+
+def canonical_from_parts(adapter: str, adapter_version: int, problem_canonical: str,
+                         options: dict[str, Any], batch_size: int,
+                         axes: list[tuple[str, Any]]) -> str:
+    """The canonical text a table digest is computed from (also used by ``lut check``)."""
+    return json.dumps({
+        "schema_version": SCHEMA_VERSION,
+        "adapter": adapter,
+        "adapter_version": int(adapter_version),
+        "problem": json.loads(problem_canonical),
+        "options": options,
+        "batch_size": int(batch_size),
+        "axes": [{"name": n, "values": [float(v) for v in vals]} for n, vals in axes],
+    }, sort_keys=True)
 
 
 def _axis(name: str, raw: Any, source: str) -> Axis:

@@ -1,0 +1,83 @@
+"""``castopt lut build|info|check``: build, summarise and verify lookup tables.
+
+* ``castopt lut build SPEC --out FILE [--workers N] [--dask-scheduler ADDRESS | --dask-local N]
+  [--resume] [--force]`` — SPEC is a name under ``lut/`` or a path; ``--set`` changes the spec
+  (``table.*``, ``grid.*``, ``options.*``) or the problem file (any other key).
+* ``castopt lut info FILE`` — what the table holds and how it was made.
+* ``castopt lut check FILE [--strict]`` — integrity; exits 1 on any problem.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from castopt.params import parse_overrides
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add the ``lut`` command and its sub-commands."""
+    parser = sub.add_parser("lut", help="build, inspect and check lookup tables",
+                            parents=[common])
+    actions = parser.add_subparsers(dest="lut_action", metavar="ACTION")
+    actions.required = True
+
+    b = actions.add_parser("build", help="build (or --resume) a table from a spec",
+                           parents=[common])
+    b.add_argument("spec", metavar="SPEC", help="build spec: a name under lut/ or a TOML path")
+    b.add_argument("--out", required=True, metavar="FILE", help="output HDF5 file")
+    b.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="local worker processes (0: solve in this process; default 1)")
+    dask = b.add_mutually_exclusive_group()
+    dask.add_argument("--dask-scheduler", metavar="ADDRESS",
+                      help="run on this dask.distributed scheduler (e.g. tcp://host:8786)")
+    dask.add_argument("--dask-local", type=int, metavar="N",
+                      help="run on a local Dask cluster of N worker processes (loopback)")
+    b.add_argument("--resume", action="store_true", help="finish an interrupted build")
+    b.add_argument("--force", action="store_true", help="overwrite an existing table")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=run_build)
+
+    i = actions.add_parser("info", help="summarise a table", parents=[common])
+    i.add_argument("file", metavar="FILE")
+    i.add_argument("--allow-incomplete", action="store_true",
+                   help="also summarise an unfinished build")
+    i.set_defaults(func=run_info)
+
+    c = actions.add_parser("check", help="verify a table (exit 1 on any problem)",
+                           parents=[common])
+    c.add_argument("file", metavar="FILE")
+    c.add_argument("--strict", action="store_true", help="count failed points as problems")
+    c.set_defaults(func=run_check)
+
+
+def run_build(args: argparse.Namespace) -> dict:
+    """Build the table and return the build report."""
+    from castopt.lut.build import build_table
+    from castopt.lut.spec import load_spec
+
+    spec = load_spec(args.spec, parse_overrides(args.set))
+    report = build_table(spec, args.out, workers=args.workers,
+                         dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
+                         resume=args.resume, force=args.force,
+                         progress=not args.quiet and not args.json)
+    out = report.as_dict()
+    if out["failed"]:
+        print(f"castopt: {out['n_failed']} of {out['n_points']} points failed (stored with "
+              "their status, never interpolated)", file=sys.stderr)
+    return out
+
+
+def run_info(args: argparse.Namespace) -> dict:
+    """Summarise a table."""
+    from castopt.lut.table import LookupTable
+
+    return LookupTable.load(args.file, allow_incomplete=args.allow_incomplete).summary()
+
+
+def run_check(args: argparse.Namespace) -> tuple[dict, int]:
+    """Check a table; exit code 1 when any problem is found."""
+    from castopt.lut.table import check_table
+
+    report = check_table(args.file, strict=args.strict)
+    return report, 0 if report["ok"] else 1
