@@ -23,6 +23,8 @@ from castopt.params import Schema
 #: Problem kind -> "module:attribute" of its Schema (imported lazily).
 SCHEMAS: dict[str, str] = {
     "one_cable": "castopt.models.one_cable:SCHEMA",
+    "planar_steering": "castopt.models.planar_steering:SCHEMA",
+    "planar_manipulator": "castopt.models.planar_manipulator:SCHEMA",
 }
 
 PROBLEMS_DIR = Path(__file__).resolve().parent.parent / "problems"

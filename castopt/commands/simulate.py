@@ -1,0 +1,89 @@
+"""``castopt simulate SYSTEM …``: run one closed-loop simulation and report its outcome.
+
+``castopt simulate planar --target X [--controller impulse] [--target-motion static] [--out DIR]``
+runs startup -> throw -> steering of the planar manipulator (``problems/planar_manipulator.toml``,
+``--set`` overrides any of its parameters) and prints the miss distance, whether the target was
+caught, the smallest tether force, the phase times, the wall time and the real-time factor. With
+``--out`` it writes the log (``cast.npz``) and the figures ``fig15.png``/``fig16.png``.
+Steering laws and target motions are looked up in
+:data:`castopt.sim.planar_control.STEERING_LAWS` and
+:data:`castopt.sim.planar_control.TARGET_MOTIONS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from castopt.errors import ParameterError
+from castopt.params import parse_overrides
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add ``simulate`` and its systems."""
+    from castopt.sim.planar_control import STEERING_LAWS, TARGET_MOTIONS
+
+    parser = sub.add_parser("simulate", help="run one closed-loop simulation", parents=[common])
+    systems = parser.add_subparsers(dest="system", metavar="SYSTEM")
+    systems.required = True
+    planar = systems.add_parser(
+        "planar", parents=[common],
+        help="planar casting manipulator: startup swing, throw, steering to a target")
+    planar.add_argument("--target", type=float, default=None, metavar="X",
+                        help="target x [m] (default: task.target_x of the problem file)")
+    planar.add_argument("--target-y", type=float, default=None, metavar="Y",
+                        help="target height [m] (default: task.target_y, the ground)")
+    planar.add_argument("--controller", choices=sorted(STEERING_LAWS), default="impulse",
+                        help="steering law during the flight (default: impulse = braking time)")
+    planar.add_argument("--target-motion", choices=sorted(TARGET_MOTIONS), default="static",
+                        help="how the target moves (default: static)")
+    planar.add_argument("--problem", default="planar_manipulator",
+                        help="problem file (name under problems/ or path)")
+    planar.add_argument("--out", default=None, help="write cast.npz, fig15.png, fig16.png here")
+    planar.set_defaults(func=run_planar)
+
+
+def run_planar(args: argparse.Namespace) -> dict[str, Any]:
+    """Simulate one planar cast and return its summary."""
+    from castopt.problems import load_problem_file
+    from castopt.sim.planar_cast import simulate_cast
+    from castopt.sim.planar_control import STEERING_LAWS, TARGET_MOTIONS
+
+    overrides = parse_overrides(args.set)
+    if args.target is not None:
+        overrides["task.target_x"] = str(args.target)
+    if args.target_y is not None:
+        overrides["task.target_y"] = str(args.target_y)
+    pf = load_problem_file(args.problem, overrides)
+    if pf.kind != "planar_manipulator":
+        raise ParameterError("--problem", f"expected a planar_manipulator problem, got {pf.kind}")
+    from castopt.models.planar_manipulator import PlanarManipulatorParams
+
+    P = PlanarManipulatorParams.from_mapping(pf.values["model"]).as_array()
+    steering = STEERING_LAWS[args.controller](P, pf.values["sim"]["dt"], pf.values)
+    source = TARGET_MOTIONS[args.target_motion](pf.values)
+    result = simulate_cast(pf.values, steering=steering, target_source=source)
+    summary = dict(result.summary)
+    summary["controller"] = args.controller
+    summary["target_motion"] = args.target_motion
+    summary["problem_digest"] = pf.digest()
+    if args.out:
+        out = Path(args.out)
+        summary["command"] = " ".join(shlex.quote(a) for a in ["castopt", *sys.argv[1:]])
+        result.summary = summary
+        written = {"log": str(result.save(out / "cast.npz"))}
+        from castopt.figures import fig15, fig16
+        from castopt.figures.save import save_figure
+
+        for name, mod in (("fig15", fig15), ("fig16", fig16)):
+            fig = mod.draw([result], labels=["A"])
+            written[name] = str(save_figure(fig, out / f"{name}.png", name=name,
+                                            overrides=overrides))
+        summary["written"] = written
+    keys = ("miss", "caught", "min_tether_force", "min_brake_force", "tether_taut",
+            "t_startup_end", "t_throw", "t_brake", "t_end", "wall_time", "real_time_factor")
+    head = {k: summary[k] for k in keys if k in summary}
+    return {**head, **{k: v for k, v in summary.items() if k not in head}}

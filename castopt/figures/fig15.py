@@ -1,0 +1,60 @@
+"""Fig. 15: end-effector trajectories of the planar manipulator under the impulse-based law.
+
+A: static ground target; B: the same throw, the target moved closer after the throw, so the
+braking time comes earlier. Drawn from :func:`castopt.sim.planar_cast.simulate_cast`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from castopt.sim.planar_cast import CastResult
+from castopt.sim.planar_control import PHASE_BRAKED, PHASE_FLIGHT
+
+
+def draw(results: Sequence[CastResult], labels: Sequence[str]) -> plt.Figure:
+    """End-effector path (swing, free flight, braked swing), H, the target(s) and the ground."""
+    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    colours = ["tab:blue", "tab:red", "tab:green"]
+    facts = {}
+    for r, label, c in zip(results, labels, colours, strict=False):
+        ee, ph = r.log["ee"], r.log["phase"]
+        swing = ph <= 1
+        ax.plot(ee[swing, 0], ee[swing, 1], color="0.75", lw=0.6)
+        fl = ph == PHASE_FLIGHT
+        br = ph == PHASE_BRAKED
+        ax.plot(ee[fl, 0], ee[fl, 1], color=c, lw=1.8, label=f"{label}: free flight (parabola)")
+        ax.plot(ee[br, 0], ee[br, 1], color=c, lw=1.8, ls="--",
+                label=f"{label}: braked (circle about H)")
+        s = r.summary
+        if np.any(br):
+            i = int(np.argmax(br))
+            ax.plot(*ee[i, :2], "o", color=c, ms=5)
+            ax.plot(*r.log["H"][i], "k+", ms=9)
+        tgt = s.get("target_moved_to", s["target"])
+        ax.plot(*tgt, "*", color=c, ms=14, mec="k", label=f"{label}: target, miss "
+                f"{1000 * s['miss']:.1f} mm")
+        facts[label] = {"miss_m": s["miss"], "caught": s["caught"], "t_throw": s.get("t_throw"),
+                        "t_brake": s.get("t_brake"), "target": tgt}
+    base = results[0].log["P"][:2]
+    ax.plot(*base, "ks", ms=7, label="base")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Impulse-based control: end-effector trajectories (Fig. 15)")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.castopt_facts = {"casts": facts}
+    return fig
+
+
+def make(overrides: dict[str, str] | None = None, quick: bool = False) -> plt.Figure:
+    """Simulate casts A and B (``quick``: A only) and draw them."""
+    from castopt.sim.planar_cast import impulse_casts
+
+    results = impulse_casts(overrides, quick)
+    return draw(results, ["A", "B"][: len(results)])

@@ -1,0 +1,68 @@
+"""Fig. 16: signals of an impulse-based cast: (a) joint variables, (b) control and brake activation,
+(c) distance from the braking condition ``|p - H| - |H - p_t|``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from castopt.sim.planar_cast import CastResult
+
+
+def draw(results: Sequence[CastResult], labels: Sequence[str]) -> plt.Figure:
+    """Three panels for the first result; (c) overlays every result."""
+    r = results[0]
+    t, x = r.log["t"], r.log["x"]
+    s = r.summary
+    t0 = max(0.0, s.get("t_throw", t[-1]) - 2.0)
+    sel = t >= t0
+    fig, axs = plt.subplots(3, 1, figsize=(7.5, 8.0), sharex=True)
+    ax = axs[0]
+    for i, name in enumerate(("q1 [rad]", "q2 [rad]", "q3 [m]")):
+        ax.plot(t[sel], x[sel, i], label=name)
+    ax.set_ylabel("joints")
+    ax.legend(fontsize=8)
+    ax.set_title(f"(a) joint variables, cast {labels[0]}")
+    ax = axs[1]
+    ax.plot(t[sel], r.log["tau1"][sel], label="tau1 [N m]")
+    ax.plot(t[sel], r.log["f3"][sel], label="f3 [N] (tension; brake force when locked)")
+    ax2 = ax.twinx()
+    ax2.fill_between(t[sel], 0, r.log["brake"][sel], color="0.85", step="post", label="brake")
+    ax2.set_ylim(0, 4)
+    ax2.set_yticks([0, 1])
+    ax2.set_ylabel("brake")
+    ax.set_zorder(ax2.get_zorder() + 1)
+    ax.patch.set_visible(False)
+    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title("(b) control and brake activation")
+    ax = axs[2]
+    for rr, label in zip(results, labels, strict=False):
+        gap = rr.log["braking_gap"]
+        m = rr.log["t"] >= t0
+        ax.plot(rr.log["t"][m], gap[m], label=f"cast {label}")
+        if np.isfinite(rr.summary.get("t_brake", np.nan)):
+            ax.axvline(rr.summary["t_brake"], ls=":", color="k", lw=0.8)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel("|p - H| - |H - p_t| [m]")
+    ax.set_xlabel("t [s]")
+    ax.set_title("(c) distance from the braking condition")
+    ax.legend(fontsize=8)
+    for a in axs:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.castopt_facts = {
+        "min_tether_force_N": s.get("min_tether_force"),
+        "t_throw": s.get("t_throw"), "t_brake": [rr.summary.get("t_brake") for rr in results],
+        "miss_m": [rr.summary.get("miss") for rr in results],
+    }
+    return fig
+
+
+def make(overrides: dict[str, str] | None = None, quick: bool = False) -> plt.Figure:
+    """Simulate the casts of Fig. 15 and draw their signals."""
+    from castopt.sim.planar_cast import impulse_casts
+
+    results = impulse_casts(overrides, quick)
+    return draw(results, ["A", "B"][: len(results)])
