@@ -67,7 +67,7 @@ SCHEMA = Schema(
                                       doc="relative energy error over which pumping fades out"),
             "seed_energy": Field(default=0.05, lower=0.0, lower_open=True, upper=1.0,
                                  doc="relative energy below which a resonant seed drives q2"),
-            "amplitude_max": Field(default=1.4, lower=0.0, lower_open=True, upper=2.5,
+            "amplitude_max": Field(default=1.5, lower=0.0, lower_open=True, upper=2.5,
                                    unit="rad", doc="largest swing amplitude the startup may build"),
             "f3_max": Field(default=50.0, lower=0.0, lower_open=True, unit="N",
                             doc="reel force limit during the swing"),
@@ -75,7 +75,7 @@ SCHEMA = Schema(
                                doc="|q2| below which the swing counts as maintained"),
         },
         "throw": {
-            "margin": Field(default=0.25, lower=0.0, unit="m",
+            "margin": Field(default=0.2, lower=0.0, unit="m",
                             doc="throw when the landing point is this far past the target"),
         },
         "steering": {

@@ -164,8 +164,8 @@ def flight_step(x: np.ndarray, P: np.ndarray, ctrl: np.ndarray, work: np.ndarray
     LinkHold`), log row ``n``, then the plant.
 
     ``ctrl = (braked, f3, q1_hold, kp1, kv1, h, substeps, target_x_measured, target_y_measured)``.
-    Logs the state and ``(tau1, f3, f3, 0, braking_gap)`` (``f3`` is the constraint force when
-    braked) and returns ``(x_e, y_e, f3)`` at the start of the period.
+    Logs the state and ``(tau1, f3, f3_commanded, 0, braking_gap)`` (``f3`` is the constraint
+    force when braked) and returns ``(x_e, y_e, f3)`` at the start of the period.
     """
     braked = ctrl[0] != 0.0
     f3 = ctrl[1]
@@ -333,6 +333,7 @@ def simulate_cast(values: dict[str, dict[str, Any]],
         ctrl[1] = min(u_max, max(0.0, f3_cmd))
         ctrl[7], ctrl[8] = meas.position
         xe, ye, f3 = flight_step(x, P, ctrl, work, log_x, log_u, n)
+        log_u[n, 2] = f3_cmd
         if braked and f3 < min_brake_force:
             min_brake_force = f3
         ptx, pty = source.true_position(t)

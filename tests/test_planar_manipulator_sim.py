@@ -1,0 +1,174 @@
+"""Planar manipulator closed loop: swing-up, maintenance, throw, braking-time steering, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from castopt.cli import main
+from castopt.core import planar_manipulator as kern
+from castopt.errors import ParameterError
+from castopt.models.planar_manipulator import PlanarManipulatorParams, rest_state
+from castopt.problems import load_problem_file
+from castopt.sim import planar_cast as pc
+from castopt.sim import planar_control as ctl
+
+
+@pytest.fixture(scope="module")
+def default_cast() -> pc.CastResult:
+    return pc.simulate_cast(load_problem_file("planar_manipulator").values)
+
+
+def test_default_cast_reaches_the_ground_target_within_5_cm(default_cast: pc.CastResult) -> None:
+    s, log = default_cast.summary, default_cast.log
+    assert s["thrown"] and s["caught"]
+    assert s["miss"] < 0.05
+    # the target height (ground) is passed on the braked circle, next to the target
+    assert s["target_height_crossing"]["braked"]
+    assert abs(s["target_height_crossing"]["point"][0] - 1.8) < 0.05
+    # the tether force is never negative: swing law, free flight and brake constraint force
+    assert np.all(log["f3"] >= 0.0) and s["min_tether_force"] >= 0.0
+    assert s["tether_taut"] and s["min_brake_force"] > 0.0
+    assert s["t_startup_end"] < s["t_throw"] < s["t_brake"] < s["t_end"]
+    # the brake engaged when the tether length reached the target distance from H
+    i = int(np.argmax(log["brake"]))
+    H = log["H"][i]
+    assert log["x"][i, 2] == pytest.approx(math.hypot(H[0] - 1.8, H[1]), abs=5e-3)
+
+
+@pytest.mark.parametrize("target_x", [1.5, 2.0])
+def test_targets_of_the_experiment_range_are_caught(target_x: float) -> None:
+    r = pc.simulate_cast(load_problem_file("planar_manipulator",
+                                           {"target_x": str(target_x)}).values)
+    assert r.summary["caught"] and r.summary["miss"] < 0.05
+    assert np.all(r.log["f3"] >= 0.0) and r.summary["f3_saturations_swing"] == 0
+
+
+def test_throw_happens_with_the_landing_point_past_the_target(default_cast) -> None:
+    s = default_cast.summary
+    assert s["landing_point_at_throw"] >= 1.8 + 0.2
+    assert s["braking_plan_at_throw"]["reachable"]
+    q = s["throw_state"]["q"]
+    assert abs(q[1]) <= 0.03 and q[2] == pytest.approx(0.495, abs=1e-3)
+
+
+def test_pumping_reaches_the_energy_goal(default_cast: pc.CastResult) -> None:
+    log, s = default_cast.log, default_cast.summary
+    beta = PlanarManipulatorParams().beta
+    i = int(np.argmax(log["phase"] == ctl.PHASE_MAINTAIN))
+    x = log["x"][i]
+    assert 0.5 * (x[3] + x[4]) ** 2 + beta * (1 - np.cos(x[0] + x[1])) >= s["swing_energy_goal"]
+    assert np.all(log["x"][log["phase"] == ctl.PHASE_PUMP, 0] == log["x"][: i, 0])
+
+
+def test_maintenance_is_a_centre_energy_conserved_not_decaying() -> None:
+    """Zero dynamics (Eq. 3) under q2 -> 0, q3 -> q3bar: the swing neither grows nor decays."""
+    values = load_problem_file("planar_manipulator").values
+    params = PlanarManipulatorParams.from_mapping(values["model"])
+    P = params.as_array()
+    cfg = pc.swing_config(params, values["swing"], 1.0)
+    controller = ctl.SwingController(P, cfg)
+    controller.pumping = False
+    x = np.array([0.8, 0.0, params.q3bar, 0.0, 0.0, 0.0])
+    work = np.empty((5, 6))
+    dt, E, q2 = 5e-4, [], []
+    for k in range(20_000):  # 10 s, about 5.5 periods
+        cmd = controller.step(k * dt, x)
+        kern.rk4_advance(x, cmd.tau1, cmd.f3, False, P, dt / 2, 2, work)
+        E.append(0.5 * x[3] ** 2 + params.beta * (1 - np.cos(x[0])))
+        q2.append(x[1])
+    E = np.array(E)
+    assert np.ptp(E) / E[0] < 1e-3
+    assert np.max(np.abs(q2)) < 1e-3
+    assert controller.saturations == 0
+
+
+def test_swing_controller_object_follows_the_compiled_loop() -> None:
+    values = load_problem_file("planar_manipulator").values
+    params = PlanarManipulatorParams.from_mapping(values["model"])
+    _, e_star = pc.energy_for_target(params, 1.8, 0.2, 1.5)
+    P = params.as_array()
+    cfg = pc.swing_config(params, values["swing"], e_star)
+    n, dt, sub = 3000, 5e-4, 2
+    logs = [np.full(n, np.nan), np.full((n, 6), np.nan), np.full((n, 5), np.nan),
+            np.zeros(n, dtype=np.int64)]
+    x_fast = rest_state(params)
+    pc.run_swing(x_fast, P, cfg, dt, sub, n * dt, 1.8, 0.0, 0.2, 0.03, *logs)
+    controller = ctl.SwingController(P, cfg)
+    x = rest_state(params)
+    work = np.empty((5, 6))
+    for k in range(n):
+        cmd = controller.step(k * dt, x)
+        assert cmd.f3 >= 0.0
+        np.testing.assert_allclose(x, logs[1][k], rtol=0, atol=1e-12)
+        kern.rk4_advance(x, cmd.tau1, cmd.f3, False, P, dt / sub, sub, work)
+
+
+def test_integrator_is_converged_at_the_default_substeps() -> None:
+    fine = pc.simulate_cast(load_problem_file("planar_manipulator", {"substeps": "8"}).values)
+    coarse = pc.simulate_cast(load_problem_file("planar_manipulator").values)
+    assert fine.summary["t_throw"] == coarse.summary["t_throw"]
+    assert abs(fine.summary["miss"] - coarse.summary["miss"]) < 1e-7
+
+
+def test_target_moving_closer_brakes_earlier_and_is_still_caught() -> None:
+    a, b = pc.impulse_casts()
+    assert b.summary["t_throw"] == a.summary["t_throw"]
+    assert b.summary["t_brake"] < a.summary["t_brake"]
+    assert b.summary["caught"] and a.summary["caught"]
+
+
+class PushingLaw:
+    """A steering law that asks for a negative tension (a push) until it brakes."""
+
+    def __init__(self, P: np.ndarray, dt: float) -> None:
+        self.inner = ctl.BrakingTimeController(P, dt)
+
+    def step(self, time, state, measurement) -> ctl.SteeringCommand:
+        cmd = self.inner.step(time, state, measurement)
+        return cmd if cmd.brake else ctl.SteeringCommand(-3.0, False)
+
+
+def test_negative_tension_requests_are_saturated_and_logged() -> None:
+    values = load_problem_file("planar_manipulator").values
+    P = PlanarManipulatorParams().as_array()
+    r = pc.simulate_cast(values, steering=PushingLaw(P, values["sim"]["dt"]))
+    assert r.summary["f3_saturations_steering"] > 0
+    assert np.all(r.log["f3"] >= 0.0)
+    assert np.any(r.log["f3_requested"] < 0.0)
+
+
+@pytest.mark.parametrize(("overrides", "field", "text"), [
+    ({"target_x": "2.3"}, "task.target_x", "beyond reach"),
+    ({"target_x": "0.3", "target_y": "1.2"}, "task.target_x", "beyond the swing radius"),
+    ({"target_x": "-1.8"}, "task.target_x", "side"),
+    ({"q3_max": "1.0"}, "task.target_x", "tether"),
+    ({"target_y": "-0.1"}, "task.target_y", "out of range"),
+    ({"q3bar": "0"}, "model.q3bar", "out of range"),
+    ({"m3": "-0.1"}, "model.m3", "out of range"),
+])
+def test_bad_tasks_get_clear_errors(overrides: dict, field: str, text: str) -> None:
+    with pytest.raises(ParameterError, match=text) as err:
+        pc.simulate_cast(load_problem_file("planar_manipulator", overrides).values)
+    assert err.value.field == field
+
+
+def test_cli_simulate_planar_json_and_outputs(tmp_path, capsys) -> None:
+    code = main(["simulate", "planar", "--target", "1.7", "--json", "--out", str(tmp_path)])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("miss", "caught", "min_tether_force", "t_startup_end", "t_throw", "t_brake",
+                "wall_time", "real_time_factor"):
+        assert key in out
+    assert out["caught"] and out["target"] == [1.7, 0.0]
+    log = np.load(tmp_path / "cast.npz")
+    assert json.loads(str(log["summary"]))["miss"] == out["miss"]
+    assert (tmp_path / "fig15.png").is_file() and (tmp_path / "fig16.png").is_file()
+
+
+def test_cli_unreachable_target_exits_with_bad_input(capsys) -> None:
+    assert main(["simulate", "planar", "--target", "9"]) == 2
+    assert "beyond reach" in capsys.readouterr().err
