@@ -1,0 +1,62 @@
+"""``castopt solve planar_steering``: steer the thrown mass onto a target (Problem 10).
+
+Prints the status, tf, the tension(s) and the terminal miss distance. An unreachable target (or
+any other unsuccessful solve) exits with code 1 after printing the result, which then names the
+closest reachable point.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from castopt.params import parse_overrides
+from castopt.problems import load_problem_file
+
+HELP = "planar steering (Problem 10): tension profile, tf and miss for a target"
+
+
+def _target(text: str) -> tuple[float, float | None]:
+    parts = [p for p in text.replace(" ", "").split(",") if p]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X or X,Y in metres, got {text!r}") from None
+    if len(values) not in (1, 2):
+        raise argparse.ArgumentTypeError(f"expected X or X,Y in metres, got {text!r}")
+    return values[0], (values[1] if len(values) == 2 else None)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``solve planar_steering``."""
+    parser.add_argument("--problem", default="planar_steering",
+                        help="problem file (name or path)")
+    parser.add_argument("--target", type=_target, metavar="X[,Y]",
+                        help="target x [m] (on the ground) or x,y (default: problem file)")
+    parser.add_argument("--form", choices=("general", "constant"), default="general",
+                        help="piecewise-constant tension on N intervals (general) or one "
+                             "constant tension (constant, the online form)")
+
+
+def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    """Solve one target; returns ``(result, exit code)`` (1 unless the status is success)."""
+    from castopt.models.planar_steering import PlanarSteering
+
+    pf = load_problem_file(args.problem, parse_overrides(args.set))
+    d = pf.values["defaults"]
+    tx, ty = (d["target_x"], d["target_y"]) if args.target is None else args.target
+    if ty is None:
+        ty = pf.values["model"]["y_ground"]
+    steering = PlanarSteering.from_file(pf)
+    result = steering.solve((tx, ty), form=args.form)
+    out: dict[str, Any] = {"problem": pf.name, "u_max_N": steering.u_max,
+                           "throw_state": steering.xi0.tolist(),
+                           "departure_point_H": steering.H.tolist(), **result.as_dict()}
+    if not result.success:
+        print(f"castopt: {result.status.value}: {result.message}", file=sys.stderr)
+        return out, 1
+    return out, 0
+
+
+__all__ = ["HELP", "add_arguments", "run"]
