@@ -121,6 +121,31 @@ def test_target_moving_closer_brakes_earlier_and_is_still_caught() -> None:
     assert b.summary["caught"] and a.summary["caught"]
 
 
+class EveryPeriod:
+    """The braking-time law without ``hold_until``: the simulator must call it every period."""
+
+    def __init__(self, P: np.ndarray, dt: float) -> None:
+        self.inner = ctl.BrakingTimeController(P, dt)
+        self.calls = 0
+
+    def step(self, time, state, measurement) -> ctl.SteeringCommand:
+        self.calls += 1
+        cmd = self.inner.step(time, state, measurement)
+        return ctl.SteeringCommand(cmd.tension, cmd.brake)
+
+
+def test_held_commands_give_the_same_cast_as_calling_every_period(default_cast) -> None:
+    values = load_problem_file("planar_manipulator").values
+    law = EveryPeriod(PlanarManipulatorParams().as_array(), values["sim"]["dt"])
+    r = pc.simulate_cast(values, steering=law)
+    n_flight = int(np.sum(default_cast.log["phase"] >= ctl.PHASE_FLIGHT))
+    assert law.calls == n_flight
+    assert default_cast.summary["steering_calls"] < n_flight / 20  # held between frames
+    np.testing.assert_array_equal(r.log["x"], default_cast.log["x"])
+    for key in ("miss", "t_brake", "min_brake_force", "min_distance"):
+        assert r.summary[key] == default_cast.summary[key]
+
+
 class PushingLaw:
     """A steering law that asks for a negative tension (a push) until it brakes."""
 

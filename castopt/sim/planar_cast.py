@@ -135,7 +135,7 @@ def run_swing(x: np.ndarray, P: np.ndarray, cfg: np.ndarray, dt: float, substeps
     sat = 0
     h = dt / substeps
     n = 0
-    nmax = log_t.shape[0]
+    nmax = min(log_t.shape[0], int(t_max / dt + 0.5) + 1)
     t = 0.0
     while n < nmax:
         t = n * dt
@@ -151,6 +151,7 @@ def run_swing(x: np.ndarray, P: np.ndarray, cfg: np.ndarray, dt: float, substeps
         for i in range(6):
             log_x[n, i] = x[i]
         log_u[n, 0], log_u[n, 1], log_u[n, 2], log_u[n, 3] = tau1, f3, f3_req, q2ref
+        log_u[n, 4] = math.nan
         log_phase[n] = 0 if pumping else 1
         kern.rk4_advance(x, tau1, f3, False, P, h, substeps, work)
         n += 1
@@ -158,34 +159,45 @@ def run_swing(x: np.ndarray, P: np.ndarray, cfg: np.ndarray, dt: float, substeps
 
 
 @jit
-def flight_step(x: np.ndarray, P: np.ndarray, ctrl: np.ndarray, work: np.ndarray,
-                log_x: np.ndarray, log_u: np.ndarray, n: int) -> tuple[float, float, float]:
-    """One control period of the flight: link hold (as :class:`~castopt.sim.planar_control.
-    LinkHold`), log row ``n``, then the plant.
+def flight_run(x: np.ndarray, P: np.ndarray, ctrl: np.ndarray, work: np.ndarray,
+               log_x: np.ndarray, log_u: np.ndarray, n: int, n_end: int,
+               y_target: float) -> tuple[int, int]:
+    """Flight periods ``n .. n_end - 1`` with one steering command: link hold, log, plant.
 
-    ``ctrl = (braked, f3, q1_hold, kp1, kv1, h, substeps, target_x_measured, target_y_measured)``.
-    Logs the state and ``(tau1, f3, f3_commanded, 0, braking_gap)`` (``f3`` is the constraint
-    force when braked) and returns ``(x_e, y_e, f3)`` at the start of the period.
+    ``ctrl = (braked, f3, q1_hold, kp1, kv1, h, substeps, x_t measured, y_t measured, prev x_e,
+    prev y_e, f3 commanded)``. Per period it logs the state and ``(tau1, f3, f3 commanded, 0,
+    braking gap)`` (``f3`` is the brake's constraint force when braked), then stops early at the
+    first period whose start has the end-effector past ``y_target`` descending (code 1) or on the
+    ground (code 2). Returns ``(index of the last logged period + 1, code)``; ``ctrl[9:11]`` keep
+    the last end-effector position.
     """
     braked = ctrl[0] != 0.0
-    f3 = ctrl[1]
-    a = -ctrl[3] * (x[0] - ctrl[2]) - ctrl[4] * x[3]
-    if braked:
-        tau1 = kern.link_hold_torque_braked(x, a, P)
-        f3 = kern.braked_dynamics(x, tau1, P)[2]
-    else:
-        tau1 = kern.link_hold_torque(x, a, f3, P)
-    xe, ye, _, _ = kern.kinematics(x, P)
-    hx, hy = kern.departure_point(x[0], P)
-    for i in range(6):
-        log_x[n, i] = x[i]
-    log_u[n, 0] = tau1
-    log_u[n, 1] = f3
-    log_u[n, 2] = ctrl[1]
-    log_u[n, 3] = 0.0
-    log_u[n, 4] = math.hypot(xe - hx, ye - hy) - math.hypot(hx - ctrl[7], hy - ctrl[8])
-    kern.rk4_advance(x, tau1, f3, braked, P, ctrl[5], int(ctrl[6]), work)
-    return xe, ye, f3
+    h, sub = ctrl[5], int(ctrl[6])
+    while n < n_end:
+        f3 = ctrl[1]
+        a = -ctrl[3] * (x[0] - ctrl[2]) - ctrl[4] * x[3]
+        if braked:
+            tau1 = kern.link_hold_torque_braked(x, a, P)
+            f3 = kern.braked_dynamics(x, tau1, P)[2]
+        else:
+            tau1 = kern.link_hold_torque(x, a, f3, P)
+        xe, ye, _, _ = kern.kinematics(x, P)
+        hx, hy = kern.departure_point(x[0], P)
+        for i in range(6):
+            log_x[n, i] = x[i]
+        log_u[n, 0] = tau1
+        log_u[n, 1] = f3
+        log_u[n, 2] = ctrl[11]
+        log_u[n, 3] = 0.0
+        log_u[n, 4] = math.hypot(xe - hx, ye - hy) - math.hypot(hx - ctrl[7], hy - ctrl[8])
+        if ctrl[10] > y_target >= ye:
+            return n + 1, 1
+        if ye <= 0.0:
+            return n + 1, 2
+        ctrl[9], ctrl[10] = xe, ye
+        kern.rk4_advance(x, tau1, f3, braked, P, h, sub, work)
+        n += 1
+    return n, 0
 
 
 @dataclass
@@ -224,8 +236,8 @@ def warm_up() -> float:
               np.zeros(1, dtype=np.int64))
     work = np.empty((5, 6))
     for braked in (0.0, 1.0):
-        ctrl = np.array([braked, 0.0, 0.0, 1.0, 1.0, 1e-4, 1.0, 1.8, 0.0])
-        flight_step(x, P, ctrl, work, np.zeros((1, 6)), np.zeros((1, 5)), 0)
+        ctrl = np.array([braked, 0.0, 0.0, 1.0, 1.0, 1e-4, 1.0, 1.8, 0.0, 0.0, 0.0, 0.0])
+        flight_run(x, P, ctrl, work, np.zeros((1, 6)), np.zeros((1, 5)), 0, 1, 0.0)
     kern.brake_impulse(x.copy(), P)
     ctl.BrakingTimeController(P, 1e-3).step(0.0, x, ctl.TargetMeasurement((1.8, 0.0), 0.0))
     return _time.perf_counter() - t0
@@ -252,6 +264,7 @@ def simulate_cast(values: dict[str, dict[str, Any]],
         Bad parameters or an unreachable target.
     """
     jit_load = warm_up()
+    cpu0 = _time.process_time()
     wall0 = _time.perf_counter()
     params = PlanarManipulatorParams.from_mapping(values["model"])
     swing, steer, task, sim = values["swing"], values["steering"], values["task"], values["sim"]
@@ -263,10 +276,11 @@ def simulate_cast(values: dict[str, dict[str, Any]],
     cfg = swing_config(params, swing, e_star)
     dt, substeps, t_max = float(sim["dt"]), int(sim["substeps"]), float(sim["t_max"])
     nmax = int(round(t_max / dt)) + 1
-    log_t = np.full(nmax, np.nan)
-    log_x = np.full((nmax, 6), np.nan)
-    log_u = np.full((nmax, 5), np.nan)
-    log_phase = np.full(nmax, -1, dtype=np.int64)
+    # rows [0, n) are written before they are read; no need to initialise them
+    log_t = np.empty(nmax)
+    log_x = np.empty((nmax, 6))
+    log_u = np.empty((nmax, 5))
+    log_phase = np.empty(nmax, dtype=np.int64)
     log_brake = np.zeros(nmax, dtype=np.int8)
     x = rest_state(params)
     n_swing, t_pump_end, sat_swing = run_swing(
@@ -279,6 +293,7 @@ def simulate_cast(values: dict[str, dict[str, Any]],
         "beta": params.beta,
         "f3_saturations_swing": int(sat_swing),
         "kernel_load_time": jit_load,
+        "_cpu0": cpu0,
     }
     if n_swing < 0:
         summary.update(thrown=False, caught=False, miss=math.inf,
@@ -311,14 +326,18 @@ def simulate_cast(values: dict[str, dict[str, Any]],
     t_brake = math.nan
     crossing: dict[str, Any] | None = None
     min_dist = math.inf
-    prev_x, prev_y = math.nan, math.nan
-    ctrl = np.array([0.0, 0.0, hold.q1_hold, hold.kp1, hold.kv1, h, substeps, 0.0, 0.0])
+    ctrl = np.array([0.0, 0.0, hold.q1_hold, hold.kp1, hold.kv1, h, substeps, 0.0, 0.0,
+                     math.nan, math.nan, 0.0])
+    next_frame = getattr(source, "next_frame", None)
     n_flight = n
     n_brake = nmax
+    calls = 0
+    code = 0
     while n < nmax:
         t = n * dt
         meas = source.measure(t)
         cmd = steering.step(t, x, meas)
+        calls += 1
         if cmd.brake and not braked:
             if x[5] < 0.0:
                 summary["brake_warning"] = "brake engaged while reeling in (q3d < 0)"
@@ -327,37 +346,44 @@ def simulate_cast(values: dict[str, dict[str, Any]],
             t_brake = t
             n_brake = n
             ctrl[0] = 1.0
-        f3_cmd = cmd.tension
+        # periods this command covers: until the law's hold_until or the next frame
+        n_end = n + 1
+        if next_frame is not None and cmd.hold_until > t + dt:
+            j_frame = math.ceil(next_frame(t) / dt - 1e-9)
+            j_hold = (math.floor((cmd.hold_until - 0.5 * dt) / dt) + 1
+                      if math.isfinite(cmd.hold_until) else nmax)
+            n_end = max(n + 1, min(j_frame, j_hold, nmax))
+        f3_cmd = float(cmd.tension)
         if not braked and not 0.0 <= f3_cmd <= u_max:
-            sat_steer += 1
-        ctrl[1] = min(u_max, max(0.0, f3_cmd))
+            sat_steer += n_end - n
+        ctrl[1] = 0.0 if braked else min(u_max, max(0.0, f3_cmd))
+        ctrl[11] = f3_cmd
         ctrl[7], ctrl[8] = meas.position
-        xe, ye, f3 = flight_step(x, P, ctrl, work, log_x, log_u, n)
-        log_u[n, 2] = f3_cmd
-        if braked and f3 < min_brake_force:
-            min_brake_force = f3
-        ptx, pty = source.true_position(t)
-        dist = math.hypot(xe - ptx, ye - pty)
-        if dist < min_dist:
-            min_dist = dist
-        # end: passing the target height descending, or the ground
-        if prev_y > pty >= ye:
-            s = (prev_y - pty) / (prev_y - ye)
-            cx = prev_x + s * (xe - prev_x)
-            crossing = {"t": t - dt + s * dt, "point": [cx, pty], "miss": abs(cx - ptx),
-                        "braked": braked}
-            n += 1
+        n, code = flight_run(x, P, ctrl, work, log_x, log_u, n, n_end,
+                             source.true_position(t)[1])
+        if code:
             break
-        if ye <= 0.0:
-            crossing = {"t": t, "point": [xe, ye], "miss": dist, "braked": braked}
-            n += 1
-            break
-        prev_x, prev_y = xe, ye
-        n += 1
     log_t[n_flight:n] = np.arange(n_flight, n) * dt
     log_phase[n_flight:n] = ctl.PHASE_FLIGHT
     log_phase[n_brake:n] = ctl.PHASE_BRAKED
     log_brake[n_brake:n] = 1
+    if n_brake < n:
+        min_brake_force = float(np.min(log_u[n_brake:n, 1]))
+    ee = np.array([kern.kinematics(log_x[i], P)[:2] for i in range(n_flight, n)])
+    true = np.array([source.true_position(i * dt) for i in range(n_flight, n)])
+    if len(ee):
+        min_dist = float(np.min(np.hypot(*(ee - true).T)))
+    if code == 1:
+        (px, py), (xe, ye) = ee[-2], ee[-1]
+        ptx, pty = true[-1]
+        s = (py - pty) / (py - ye)
+        cx = px + s * (xe - px)
+        crossing = {"t": (n - 2 + s) * dt, "point": [cx, pty], "miss": abs(cx - ptx),
+                    "braked": braked}
+    elif code == 2:
+        crossing = {"t": (n - 1) * dt, "point": ee[-1].tolist(),
+                    "miss": float(np.hypot(*(ee[-1] - true[-1]))), "braked": braked}
+    summary["steering_calls"] = calls
     catch = float(steer["catch_radius"])
     miss = crossing["miss"] if crossing else math.inf
     f3_all = log_u[:n, 1]
@@ -385,9 +411,13 @@ def _finish(summary: dict[str, Any], wall0: float, t_sim: float, log_t: np.ndarr
             log_x: np.ndarray, log_u: np.ndarray, log_phase: np.ndarray, log_brake: np.ndarray,
             n: int, P: np.ndarray) -> CastResult:
     wall = _time.perf_counter() - wall0
+    cpu = _time.process_time() - summary.pop("_cpu0")
     summary["simulated_time"] = t_sim
     summary["wall_time"] = wall
     summary["real_time_factor"] = t_sim / wall if wall > 0 else math.inf
+    # CPU time of this process: the same figure on a machine shared with other work
+    summary["cpu_time"] = cpu
+    summary["real_time_factor_cpu"] = t_sim / cpu if cpu > 0 else math.inf
     xs = log_x[:n]
     q1, q12, q3 = xs[:, 0], xs[:, 0] + xs[:, 1], xs[:, 2]
     w1, w12, w3 = xs[:, 3], xs[:, 3] + xs[:, 4], xs[:, 5]

@@ -62,14 +62,20 @@ class JointCommand:
 
 @dataclass(frozen=True)
 class SteeringCommand:
-    """A steering decision: a tether tension [N] in ``[0, u_max]``, or the brake (locks ``q3``)."""
+    """A steering decision: a tether tension [N] in ``[0, u_max]``, or the brake (locks ``q3``).
+
+    ``hold_until`` [s] lets a law say that the command stays as it is until that time unless a new
+    measurement arrives; the simulator then runs those periods without calling ``step`` (the
+    result is the same as calling it every period). The default ``-inf`` asks to be called at
+    the next period.
+    """
 
     tension: float = 0.0
     brake: bool = False
+    hold_until: float = -math.inf
 
 
-_BRAKE = SteeringCommand(0.0, True)
-_FREE = SteeringCommand(0.0, False)
+_BRAKE = SteeringCommand(0.0, True, math.inf)
 
 
 @jit
@@ -183,7 +189,8 @@ class BrakingTimeController:
 
     Whenever the target estimate changes, the braking time ``t_b`` (Eq. 8, corrected; smallest
     positive root of the ballistic quartic about ``H``) is recomputed from the current measured
-    state; the brake is engaged at the control instant nearest ``t_b`` and stays engaged.
+    state; the brake is engaged at the control instant nearest ``t_b`` and stays engaged. Between
+    measurements the command is constant until ``t_b`` (``hold_until``).
 
     Parameters
     ----------
@@ -225,7 +232,8 @@ class BrakingTimeController:
             self.braked = True
             self.status = "braked"
             return _BRAKE
-        return _FREE
+        return SteeringCommand(0.0, False, self.brake_at if math.isfinite(self.brake_at)
+                               else math.inf)
 
 
 class StaticTarget:
@@ -239,6 +247,10 @@ class StaticTarget:
     def true_position(self, time: float) -> tuple[float, float]:
         """Where the target is at ``time``."""
         return self.position
+
+    def next_frame(self, time: float) -> float:
+        """Time of the first frame after ``time``."""
+        return (math.floor(time / self.period + 1e-9) + 1) * self.period
 
     def measure(self, time: float) -> TargetMeasurement:
         """The latest frame's measurement at ``time`` (frames at multiples of ``period``)."""
