@@ -20,7 +20,7 @@ from castopt.vision import (
     TrackStatus,
     random_targets,
 )
-from castopt.vision.render import BLUE
+from castopt.vision.render import BLUE, RED
 
 NOMINAL = CameraModel()
 DISTORTED = CameraModel(k1=-0.15, k2=0.02)
@@ -215,3 +215,21 @@ def test_config_errors_name_the_field() -> None:
         Tracker(config=TrackerConfig(min_markers=20))
     with pytest.raises(ParameterError, match="colour.name"):
         type(BLUE_TARGET)("green", BLUE_TARGET.ranges)
+
+
+def test_no_markers_at_all_with_a_distorted_camera_fails_calibration(
+        distorted_renderer: Renderer) -> None:
+    trk = Tracker(camera=DISTORTED)
+    frame = distorted_renderer.render((1.0, 1.0), SceneOptions(hidden_markers=tuple(range(8))))
+    res = trk.process(frame, 0.0)
+    assert res.status is TrackStatus.CALIBRATION_FAILED and res.position is None
+
+
+def test_red_distractors_do_not_spoil_the_calibration(renderer: Renderer) -> None:
+    rng = np.random.default_rng(4)
+    extra = tuple(Disc(float(x), float(y), 0.03, RED) for x, y in
+                  zip(rng.uniform(-0.3, 2.3, 6), rng.uniform(0.2, 2.0, 6), strict=True))
+    trk = Tracker(camera=NOMINAL)
+    res = trk.process(renderer.render((1.3, 1.6), SceneOptions(distractors=extra), seed=2), 0.0)
+    assert res.ok and trk.calibration.n_markers == 8
+    assert np.hypot(res.position[0] - 1.3, res.position[1] - 1.6) < 1e-3

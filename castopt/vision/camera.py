@@ -174,7 +174,7 @@ class CameraModel:
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Map distorted pixels to the pixels an ideal pinhole camera with the same K would see."""
         pts = np.asarray(pixels, dtype=float)
-        if not self.distorted:
+        if not self.distorted or pts.size == 0:
             return pts.copy()
         flat = pts.reshape(-1, 1, 2)
         out = cv2.undistortPointsIter(flat, self.K, self.dist, None, self.K, _UNDISTORT_CRITERIA)

@@ -224,6 +224,8 @@ class Tracker:
             return CalibrationOutcome(False, None, reason)
         frame = np.ascontiguousarray(frame)
         blobs = detect_blobs(frame, self.config.marker_colour)
+        # the largest 3 M red blobs are enough to find M markers and bound the matching work
+        blobs = sorted(blobs, key=lambda b: -b.area)[:3 * len(self.markers)]
         pts = self._undistort(np.array([b.centroid for b in blobs]).reshape(-1, 2))
         try:
             cal = calibrate(self.markers, pts, prior=self.calibration,
