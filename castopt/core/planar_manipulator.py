@@ -58,11 +58,38 @@ def gamma(x: np.ndarray, P: np.ndarray) -> tuple[float, float, float]:
 
 
 @jit
+def terms(x: np.ndarray, P: np.ndarray) -> tuple[float, float, float, float, float,
+                                                  float, float, float]:
+    """``(b11, b12, b13, b22, b33, gamma1, gamma2, gamma3)`` with four trigonometric calls.
+
+    The same expressions as :func:`mass_matrix` and :func:`gamma` (``S12``, ``C12`` by the
+    addition theorems); the hot path of the integrator.
+    """
+    q3, w1, w2, w3 = x[2], x[3], x[4], x[5]
+    a1, m3, g = P[A1], P[M3], P[GRAV]
+    s1, c1 = math.sin(x[0]), math.cos(x[0])
+    s2, c2 = math.sin(x[1]), math.cos(x[1])
+    s12 = s1 * c2 + c1 * s2
+    c12 = c1 * c2 - s1 * s2
+    b11 = P[I1] + P[I3] + P[M1] * P[L1] ** 2 + m3 * (a1 * a1 + q3 * q3 + 2.0 * a1 * q3 * c2)
+    b12 = P[I3] + m3 * (q3 * q3 + a1 * q3 * c2)
+    b13 = m3 * a1 * s2
+    b22 = P[I3] + m3 * q3 * q3
+    w12 = w1 + w2
+    h1 = -m3 * a1 * q3 * s2 * w2 * (2.0 * w1 + w2) + 2.0 * m3 * (q3 + a1 * c2) * w3 * w12
+    h2 = m3 * a1 * q3 * s2 * w1 * w1 + 2.0 * m3 * q3 * w3 * w12
+    h3 = -m3 * (a1 * c2 * w1 * w1 + q3 * w12 * w12)
+    g1 = P[M1] * g * P[L1] * s1 + m3 * g * (a1 * s1 + q3 * s12)
+    g2 = m3 * g * q3 * s12
+    g3 = -m3 * g * c12
+    return b11, b12, b13, b22, m3, -(h1 + g1), -(h2 + g2), -(h3 + g3)
+
+
+@jit
 def forward_dynamics(x: np.ndarray, tau1: float, f3: float,
                      P: np.ndarray) -> tuple[float, float, float]:
     """``qdd`` of Eq. 2 with ``tau = (tau1, 0, -f3)`` (tether free to pay out)."""
-    b11, b12, b13, b22, b33 = mass_matrix(x[1], x[2], P)
-    g1, g2, g3 = gamma(x, P)
+    b11, b12, b13, b22, b33, g1, g2, g3 = terms(x, P)
     r1, r2, r3 = g1 + tau1, g2, g3 - f3
     # b23 = 0: eliminate qdd2, qdd3 (Schur complement of the lower block, positive since B > 0).
     qdd1 = (r1 - b12 * r2 / b22 - b13 * r3 / b33) / (b11 - b12 * b12 / b22 - b13 * b13 / b33)
@@ -75,8 +102,7 @@ def braked_dynamics(x: np.ndarray, tau1: float, P: np.ndarray) -> tuple[float, f
 
     ``f3`` is the constraint force on joint 3 (tension carried by tether and brake).
     """
-    b11, b12, b13, b22, b33 = mass_matrix(x[1], x[2], P)
-    g1, g2, g3 = gamma(x, P)
+    b11, b12, b13, b22, b33, g1, g2, g3 = terms(x, P)
     r1 = g1 + tau1
     det = b11 * b22 - b12 * b12
     qdd1 = (b22 * r1 - b12 * g2) / det

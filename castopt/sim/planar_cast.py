@@ -86,7 +86,7 @@ def energy_for_target(params: PlanarManipulatorParams, target_x: float, margin: 
             f"throws at most to x = {reach:.3f} m, and the throw needs {goal:.3f} m "
             f"(target + 2 * throw.margin)")
     lo, hi = 1e-3, amplitude_max
-    for _ in range(32):
+    for _ in range(26):
         mid = 0.5 * (lo + hi)
         if best_landing(params, mid) < goal:
             lo = mid
@@ -369,7 +369,7 @@ def simulate_cast(values: dict[str, dict[str, Any]],
     log_brake[n_brake:n] = 1
     if n_brake < n:
         min_brake_force = float(np.min(log_u[n_brake:n, 1]))
-    ee = np.array([kern.kinematics(log_x[i], P)[:2] for i in range(n_flight, n)])
+    ee = end_effector_positions(log_x[n_flight:n], P)
     true = np.array([source.true_position(i * dt) for i in range(n_flight, n)])
     if len(ee):
         min_dist = float(np.min(np.hypot(*(ee - true).T)))
@@ -407,6 +407,24 @@ def simulate_cast(values: dict[str, dict[str, Any]],
                    n, P)
 
 
+def end_effector_states(xs: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. 6-7 over rows of states: ``(x_e, y_e, xd_e, yd_e)`` and the departure points ``H``."""
+    q1, q12, q3 = xs[:, 0], xs[:, 0] + xs[:, 1], xs[:, 2]
+    w1, w12, w3 = xs[:, 3], xs[:, 3] + xs[:, 4], xs[:, 5]
+    a1 = P[kern.A1]
+    s1, c1, s12, c12 = np.sin(q1), np.cos(q1), np.sin(q12), np.cos(q12)
+    H = np.column_stack([P[kern.XB] + a1 * s1, P[kern.YB] - a1 * c1])
+    ee = np.column_stack([H[:, 0] + q3 * s12, H[:, 1] - q3 * c12,
+                          a1 * c1 * w1 + q3 * c12 * w12 + s12 * w3,
+                          a1 * s1 * w1 + q3 * s12 * w12 - c12 * w3])
+    return ee, H
+
+
+def end_effector_positions(xs: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """End-effector positions (Eq. 6) over rows of states."""
+    return end_effector_states(xs, P)[0][:, :2]
+
+
 def _finish(summary: dict[str, Any], wall0: float, t_sim: float, log_t: np.ndarray,
             log_x: np.ndarray, log_u: np.ndarray, log_phase: np.ndarray, log_brake: np.ndarray,
             n: int, P: np.ndarray) -> CastResult:
@@ -419,14 +437,7 @@ def _finish(summary: dict[str, Any], wall0: float, t_sim: float, log_t: np.ndarr
     summary["cpu_time"] = cpu
     summary["real_time_factor_cpu"] = t_sim / cpu if cpu > 0 else math.inf
     xs = log_x[:n]
-    q1, q12, q3 = xs[:, 0], xs[:, 0] + xs[:, 1], xs[:, 2]
-    w1, w12, w3 = xs[:, 3], xs[:, 3] + xs[:, 4], xs[:, 5]
-    a1 = P[kern.A1]
-    H = np.column_stack([P[kern.XB] + a1 * np.sin(q1), P[kern.YB] - a1 * np.cos(q1)])
-    ee = np.column_stack([
-        H[:, 0] + q3 * np.sin(q12), H[:, 1] - q3 * np.cos(q12),
-        a1 * np.cos(q1) * w1 + q3 * np.cos(q12) * w12 + np.sin(q12) * w3,
-        a1 * np.sin(q1) * w1 + q3 * np.sin(q12) * w12 - np.cos(q12) * w3])
+    ee, H = end_effector_states(xs, P)
     log = {"t": log_t[:n], "x": xs, "tau1": log_u[:n, 0], "f3": log_u[:n, 1],
            "f3_requested": log_u[:n, 2], "q2ref": log_u[:n, 3], "phase": log_phase[:n],
            "brake": log_brake[:n], "braking_gap": log_u[:n, 4], "ee": ee, "H": H, "P": P}
