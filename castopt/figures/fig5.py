@@ -82,7 +82,7 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False) -> plt.Fi
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title("(a) piecewise-constant tension: trajectories (Fig. 5)")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="lower left")
     ax.grid(alpha=0.3)
     axu.set_xlabel("t [s]")
     axu.set_ylabel("tension u [N]")
