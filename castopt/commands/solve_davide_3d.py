@@ -1,0 +1,56 @@
+"""``castopt solve davide_3d``: minimum-time steering of DAVIDE (Sec. III-B, Eq. 12)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+from castopt.params import parse_overrides
+from castopt.problems import load_problem_file
+
+HELP = "DAVIDE 3D minimum time: tf, throwing angle, switching structure, status"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``solve davide_3d``."""
+    parser.add_argument("--problem", default="davide_3d", help="problem file (name or path)")
+    parser.add_argument("--target", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                        help="target position [m] (default: targets.default of the file)")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--throw-angle", type=float, metavar="A",
+                       help="fixed absolute throwing angle alpha0 [rad]")
+    group.add_argument("--optimise-throw-angle", action="store_true",
+                       help="optimise alpha0 globally (default when no angle is given)")
+
+
+def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    """Solve one instance; return the result (``status`` says if it succeeded) and exit code."""
+    import numpy as np
+
+    from castopt.models.davide_ocp import DavideMinTime
+
+    pf = load_problem_file(args.problem, parse_overrides(args.set))
+    target = np.asarray(args.target if args.target is not None
+                        else pf.values["targets"]["default"], dtype=float)
+    solver = DavideMinTime.from_file(pf)
+    if args.throw_angle is not None:
+        if not math.isfinite(args.throw_angle):
+            from castopt.errors import ParameterError
+            raise ParameterError("--throw-angle", f"must be finite, got {args.throw_angle}")
+        res = solver.solve_at(target, args.throw_angle)
+        mode = "fixed"
+    else:
+        res = solver.optimise(target)
+        mode = "optimised"
+    out: dict[str, Any] = {"problem": pf.name, "digest": pf.digest(), "target": target.tolist(),
+                           "throw_angle_mode": mode, "model": pf.values["model"]}
+    out.update(res.summary())
+    out["throw_angle"] = res.alpha0
+    out["throw_angle_relative"] = res.alpha0_relative
+    if res.sweep is not None:
+        out["sweep"] = {"alpha0_relative": res.sweep.relative.tolist(),
+                        "tf": [None if not np.isfinite(t) else float(t) for t in res.sweep.tf],
+                        "status": [s.value for s in res.sweep.status]}
+        out["local_solves"] = res.candidates
+    return out, 0 if res.success else 1

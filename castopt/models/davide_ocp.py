@@ -1,0 +1,540 @@
+"""Minimum-time steering of DAVIDE with throwing-angle optimisation (Sec. III-B).
+
+``min tf`` s.t. Eq. 12, ``xi(0) = xi0(alpha0)``, ``xi(tf) = (p_t, 0)``, ``0 <= u_i <= u_max``; the
+throwing angle ``alpha0`` is a :class:`~castopt.ocp.StaticVariable` and the target ``p_t`` an NLP
+parameter, so **one** multiple-shooting NLP serves every target and every fixed angle.
+
+The problem is not convex in ``alpha0``. :meth:`DavideMinTime.optimise` finds the global optimum by
+
+1. a coarse sweep of fixed angles (``fix_statics``, no rebuild) on a grid *relative to the target
+   bearing* (the paper's ``alpha0`` is measured from the target direction), each angle solved from
+   a forward-simulated flight and from its neighbour's solution (continuation both ways round the
+   circle), keeping the faster;
+2. local solves with ``alpha0`` free from the best few sweep points;
+3. the bang-bang refinement of the best one (:class:`~castopt.ocp.SwitchingTimeRefinement`), with
+   the refined controls re-integrated independently by a numba RK4 kernel on a fine step
+   (:mod:`castopt.core.davide`); the result is ``success`` only if that integration lands on the
+   target state to ``defect_tol``.
+
+Angles where the target lies in the platform plane (``sin(beta - alpha0) = 0``) are infeasible
+(the cables only pull towards the plane) and are reported so, never solved.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+from castopt.core.davide import rk4_piecewise
+from castopt.errors import ParameterError, SolveError
+from castopt.models.davide import (
+    CONTROL_NAMES,
+    STATE_NAMES,
+    DavideGeometry,
+    attachment_points,
+    cable_matrix_np,
+    check_target,
+    dynamics_function,
+    normal_coordinate,
+    throw_state,
+)
+from castopt.ocp import (
+    IpoptOptions,
+    MultipleShooting,
+    OptimalControlProblem,
+    Phase,
+    Solution,
+    SolveStatus,
+    StaticVariable,
+    SwitchingTimeRefinement,
+)
+from castopt.params import Field, Schema
+
+if TYPE_CHECKING:  # pragma: no cover
+    from castopt.problems import ProblemFile
+
+#: Angles closer than this (in |sin(beta - alpha0)| * distance, metres) to the in-plane ones are
+#: treated as infeasible without solving.
+IN_PLANE_TOL = 1e-3
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Numerical settings (see ``problems/davide_3d.toml`` for the chosen values and why).
+
+    Parameters
+    ----------
+    N, substeps
+        Multiple-shooting intervals and RK4 steps per interval.
+    tol, max_iter
+        IPOPT tolerance and iteration limit of the grid solves.
+    tf_max
+        Upper bound of the final time [s].
+    sweep_points
+        Fixed angles of the coarse sweep (over a full turn).
+    local_starts
+        Sweep minima from which a local solve with free ``alpha0`` is started.
+    refine_segments, refine_substeps
+        Shooting segments per arc and RK4 steps per segment of the switching-time refinement.
+    check_steps
+        RK4 steps per arc of the independent re-integration of the refined controls.
+    defect_tol
+        Largest allowed end-state defect of that re-integration.
+    """
+
+    N: int = 40
+    substeps: int = 1
+    tol: float = 1e-9
+    max_iter: int = 500
+    tf_max: float = 10.0
+    sweep_points: int = 24
+    local_starts: int = 3
+    refine_segments: int = 8
+    refine_substeps: int = 20
+    check_steps: int = 4000
+    defect_tol: float = 1e-8
+
+
+@dataclass
+class SweepResult:
+    """Optimal tf at fixed throwing angles.
+
+    Attributes
+    ----------
+    alpha0
+        Absolute throwing angles [rad].
+    relative
+        ``alpha0 - bearing(target)`` wrapped to ``[0, 2 pi)``.
+    tf
+        Optimal tf (NaN where not successful).
+    status
+        Status of each angle (``infeasible`` for in-plane angles).
+    solutions
+        The grid solutions (None where not solved).
+    """
+
+    alpha0: np.ndarray
+    relative: np.ndarray
+    tf: np.ndarray
+    status: list[SolveStatus]
+    solutions: list[Solution | None]
+
+    def best(self, k: int = 1) -> list[int]:
+        """Indices of the ``k`` best local minima of the sweep (circular), fastest first."""
+        tf = np.where(np.isfinite(self.tf), self.tf, np.inf)
+        n = len(tf)
+        minima = [i for i in range(n) if np.isfinite(tf[i])
+                  and tf[i] <= tf[(i - 1) % n] and tf[i] <= tf[(i + 1) % n]]
+        minima.sort(key=lambda i: tf[i])
+        return minima[:k]
+
+
+@dataclass
+class DavideResult:
+    """Global minimum-time solution for one target.
+
+    Attributes
+    ----------
+    status
+        ``success`` only if grid solve, refinement and independent check all succeeded.
+    tf, alpha0, alpha0_relative
+        Minimum time, optimal throwing angle (absolute and relative to the target bearing).
+    grid, refined
+        The multiple-shooting and refined solutions.
+    defect
+        Largest end-state error of the independent re-integration of the refined controls.
+    sweep
+        The coarse sweep (None when the angle was fixed).
+    message
+        Explanation of a failure.
+    """
+
+    status: SolveStatus
+    tf: float
+    alpha0: float
+    alpha0_relative: float
+    grid: Solution | None
+    refined: Solution | None
+    defect: float
+    sweep: SweepResult | None = None
+    message: str = ""
+    candidates: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        """True only for status success."""
+        return self.status.success
+
+    def switching_structure(self) -> dict[str, Any]:
+        """Arcs (levels and times) and per-cable switching times of the refined solution."""
+        if self.refined is None or not self.refined.arcs:
+            return {"arcs": [], "switching_times": {}}
+        return {"arcs": [{"u": list(a.levels), "t_start": a.t_start, "t_end": a.t_end}
+                         for a in self.refined.arcs],
+                "switching_times": self.refined.switching_times()}
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-able summary."""
+        return {"status": self.status.value, "tf": self.tf, "alpha0": self.alpha0,
+                "alpha0_relative": self.alpha0_relative, "defect": self.defect,
+                "message": self.message, **self.switching_structure(),
+                "grid_tf": None if self.grid is None else self.grid.tf,
+                "grid_status": None if self.grid is None else self.grid.status.value}
+
+
+def bearing(target: np.ndarray) -> float:
+    """Horizontal bearing of a target, ``atan2(y, x)``."""
+    return float(math.atan2(target[1], target[0]))
+
+
+def wrap(angle: float) -> float:
+    """Angle wrapped to ``[0, 2 pi)``."""
+    return float(angle % (2 * math.pi))
+
+
+class DavideMinTime:
+    """The minimum-time problem of DAVIDE for one geometry (NLPs built once, reused).
+
+    Parameters
+    ----------
+    geom
+        The robot.
+    settings
+        Numerical settings.
+    u_lower
+        Lower tension bound: 0 for cables (default); a negative value gives the paper's symmetric
+        comparison ``u in [u_lower, u_max]`` of Figs. 11-12, which needs cables that push.
+    """
+
+    def __init__(self, geom: DavideGeometry, settings: SolverSettings | None = None,
+                 u_lower: float = 0.0) -> None:
+        if not (math.isfinite(u_lower) and u_lower <= 0.0):
+            raise ParameterError("u_lower", f"must be finite and <= 0, got {u_lower!r}")
+        self.geom = geom
+        self.u_lower = float(u_lower)
+        self.settings = settings or SolverSettings()
+        self.problem = self._build_problem()
+        st = self.settings
+        self.method = MultipleShooting(N=st.N, integrator="rk4", substeps=st.substeps,
+                                       ipopt=IpoptOptions(tol=st.tol, max_iter=st.max_iter))
+        self.refinement = SwitchingTimeRefinement(segments=st.refine_segments,
+                                                  substeps=st.refine_substeps)
+
+    @classmethod
+    def from_file(cls, pf: ProblemFile, g: float | None = None, u_max: float | None = None,
+                  u_lower: float = 0.0) -> DavideMinTime:
+        """Build from a validated ``davide_3d`` problem file (optionally another g / u_max)."""
+        if pf.kind != "davide_3d":
+            raise ParameterError("problem.kind", f"expected davide_3d, got {pf.kind!r}")
+        mdl = pf.values["model"]
+        geom = DavideGeometry(b=mdl["b"], r=mdl["r"], omega0=mdl["omega0"], m=mdl["m"],
+                              g=mdl["g"] if g is None else g,
+                              u_max=mdl["u_max"] if u_max is None else u_max)
+        return cls(geom, SolverSettings(**pf.values["solver"]), u_lower=u_lower)
+
+    # ------------------------------------------------------------------ problem
+    def _build_problem(self) -> OptimalControlProblem:
+        geom = self.geom
+        x = ca.SX.sym("x", 6)
+        s = ca.SX.sym("s", 1)
+        p = ca.SX.sym("p", 3)
+        return OptimalControlProblem(
+            name="davide_3d",
+            states=STATE_NAMES,
+            controls=CONTROL_NAMES,
+            phases=(Phase(dynamics_function(geom), name="flight"),),
+            x_bounds=(np.full(6, -np.inf), np.full(6, np.inf)),
+            u_bounds=(np.full(3, self.u_lower), np.full(3, geom.u_max)),
+            tf_bounds=(1e-3, self.settings.tf_max),
+            initial_state=ca.Function("xi0", [s, p], [throw_state(s[0], geom)]),
+            parameters={"target": 3},
+            statics=(StaticVariable("alpha0", -4 * math.pi, 4 * math.pi, 0.0),),
+            terminal_constraint=ca.Function("xi_f", [x, s, p],
+                                            [ca.vertcat(x[0:3] - p, x[3:6])]),
+            minimize_time=True,
+        )
+
+    @property
+    def nlp(self) -> Any:
+        """The multiple-shooting NLP (built on first use)."""
+        return self.method.transcribe(self.problem)
+
+    def attachments(self, alpha0: float) -> np.ndarray:
+        """Attachment points as a (3, 3) array (rows) for the numba kernels."""
+        return np.array([np.asarray(a, dtype=float).ravel()
+                         for a in attachment_points(alpha0, self.geom.b)])
+
+    def in_plane(self, target: np.ndarray, alpha0: float) -> bool:
+        """True when the target is (numerically) in the platform plane at ``alpha0``."""
+        return abs(normal_coordinate(target, alpha0)) <= IN_PLANE_TOL
+
+    # ------------------------------------------------------------------ seed
+    def simulate_seed(self, target: np.ndarray, alpha0: float, dt: float = 0.01,
+                      t_max: float | None = None) -> dict[str, Any]:
+        """Initial guess from a forward-simulated flight.
+
+        The flight is flown from ``xi0(alpha0)`` under a saturated PD law towards the target
+        (tensions from a bounded least-squares fit of the desired acceleration, so they stay in
+        ``[0, u_max]``) and cut where it comes closest to the target state; the states, tensions
+        and that time form the guess.
+        """
+        from scipy.optimize import lsq_linear
+
+        geom = self.geom
+        t_max = t_max if t_max is not None else min(4.0, self.settings.tf_max)
+        A = self.attachments(alpha0)
+        xk = throw_state(alpha0, geom)
+        goal = np.concatenate([target, np.zeros(3)])
+        gvec = np.array([0.0, 0.0, geom.g])
+        d0 = float(np.linalg.norm(target - xk[:3]))
+        w = 2.0 * math.sqrt(geom.u_max / geom.m / max(d0, 1e-3))
+        xs, us, errs = [xk], [], [float(np.linalg.norm(xk - goal))]
+        for _ in range(int(round(t_max / dt))):
+            G = cable_matrix_np(xk[:3], alpha0, geom.b)
+            a_des = -w * w * (xk[:3] - target) - 2 * 0.7 * w * xk[3:] + gvec
+            u = lsq_linear(-G / geom.m, a_des, bounds=(self.u_lower, geom.u_max)).x
+            xk = rk4_piecewise(xk, np.array([dt]), u[None, :], A, geom.m, geom.g, 2)[-1]
+            xs.append(xk)
+            us.append(u)
+            errs.append(float(np.linalg.norm(xk - goal)))
+        k = max(int(np.argmin(errs)), 10)
+        xs_a, us_a = np.array(xs[:k + 1]), np.array(us[:k])
+        T = k * dt
+        tt = np.linspace(0.0, T, k + 1)
+
+        def x_of(tau: float) -> np.ndarray:
+            return np.array([np.interp(tau * T, tt, xs_a[:, j]) for j in range(6)])
+
+        def u_of(tau: float) -> np.ndarray:
+            return us_a[min(int(tau * k), k - 1)]
+
+        return {"tf": T, "x": x_of, "u": u_of, "statics": {"alpha0": float(alpha0)}}
+
+    # ------------------------------------------------------------------ solves
+    def solve_fixed(self, target: np.ndarray, alpha0: float, *, warm: Solution | None = None,
+                    guess: Any = None) -> Solution:
+        """Minimum time at a fixed throwing angle (never raises on solver failure).
+
+        Seeded from ``warm`` (primal-dual warm start), else ``guess``, else a simulated flight.
+        """
+        target = np.asarray(target, dtype=float)
+        if warm is not None:
+            return self.nlp.solve({"target": target}, fix_statics={"alpha0": alpha0},
+                                  warm_start=warm, raise_on_failure=False)
+        if guess is None:
+            guess = self.simulate_seed(target, alpha0)
+        return self.nlp.solve({"target": target}, guess=guess, fix_statics={"alpha0": alpha0},
+                              raise_on_failure=False)
+
+    def solve_free(self, target: np.ndarray, start: Solution) -> Solution:
+        """Local solve with ``alpha0`` free, started from a (fixed-angle) solution."""
+        return self.nlp.solve({"target": np.asarray(target, dtype=float)}, guess=start,
+                              raise_on_failure=False)
+
+    def sweep(self, target: np.ndarray, n: int | None = None,
+              relative: np.ndarray | None = None, continuation: bool = True) -> SweepResult:
+        """Optimal tf at fixed angles ``alpha0 = bearing + relative`` (default: n on a full turn).
+
+        Each angle is solved from a simulated flight and, with ``continuation``, also warm-started
+        from its neighbours' solutions in both directions; the fastest successful one is kept.
+        """
+        target = check_target(target, self.geom)
+        if relative is None:
+            n = n or self.settings.sweep_points
+            relative = (np.arange(n) + 0.5) * (2 * math.pi / n)
+        relative = np.asarray(relative, dtype=float)
+        beta = bearing(target)
+        alphas = beta + relative
+        m = len(alphas)
+        best: list[Solution | None] = [None] * m
+        stat: list[SolveStatus] = [SolveStatus.NOT_SOLVED] * m
+
+        def consider(i: int, sol: Solution) -> None:
+            if sol.success and (best[i] is None or sol.tf < best[i].tf - 1e-12):
+                best[i] = sol
+                stat[i] = sol.status
+            elif best[i] is None:
+                stat[i] = sol.status
+
+        feasible = [not self.in_plane(target, a) for a in alphas]
+        for i in range(m):
+            if not feasible[i]:
+                stat[i] = SolveStatus.INFEASIBLE
+                continue
+            consider(i, self.solve_fixed(target, alphas[i]))
+        if continuation:
+            for order in (range(m), range(m - 1, -1, -1)):
+                prev: Solution | None = None
+                for _ in range(2):  # twice round the circle
+                    for i in order:
+                        if not feasible[i]:
+                            prev = None
+                            continue
+                        if prev is not None:
+                            consider(i, self.solve_fixed(target, alphas[i], warm=prev))
+                        prev = best[i]
+        tf = np.array([b.tf if b is not None else np.nan for b in best])
+        return SweepResult(alphas, np.array([wrap(r) for r in relative]), tf, stat, best)
+
+    # ------------------------------------------------------------------ refinement
+    def refine(self, grid: Solution, fix_alpha0: float | None = None) -> tuple[Solution, float]:
+        """Bang-bang refinement of a grid solution and its independent check.
+
+        Returns the refined solution (status ``numerical_error`` with a message if the
+        independent re-integration misses the target state by more than ``defect_tol``) and the
+        defect.
+        """
+        fix = {"alpha0": fix_alpha0} if fix_alpha0 is not None else None
+        refined = self.refinement.refine(self.problem, grid, fix_statics=fix,
+                                         raise_on_failure=False)
+        if not refined.success:
+            return refined, math.inf
+        defect = self.check(refined)
+        if not defect <= self.settings.defect_tol:
+            refined.status = SolveStatus.NUMERICAL_ERROR
+            refined.message = (f"independent re-integration misses the target state by "
+                               f"{defect:.3g} > {self.settings.defect_tol:.1g}")
+        return refined, defect
+
+    def integrate_arcs(self, refined: Solution, steps: int | None = None) -> np.ndarray:
+        """States at the arc ends of the refined controls, integrated by the numba kernel."""
+        alpha0 = refined.statics["alpha0"]
+        dur = np.array([a.duration for a in refined.arcs])
+        lev = np.array([a.levels for a in refined.arcs], dtype=float)
+        x0 = throw_state(alpha0, self.geom)
+        return rk4_piecewise(x0, dur, lev, self.attachments(alpha0), self.geom.m, self.geom.g,
+                             steps or self.settings.check_steps)
+
+    def check(self, refined: Solution) -> float:
+        """Largest end-state error of the independent re-integration of the refined controls."""
+        xf = self.integrate_arcs(refined)[-1]
+        goal = np.concatenate([refined.parameters["target"], np.zeros(3)])
+        return float(np.max(np.abs(xf - goal)))
+
+    # ------------------------------------------------------------------ global
+    def _finish(self, target: np.ndarray, grid: Solution, fixed: float | None,
+                sweep: SweepResult | None, candidates: list[dict[str, Any]]) -> DavideResult:
+        beta = bearing(target)
+        refined, defect = self.refine(grid, fix_alpha0=fixed)
+        status = refined.status
+        msg = refined.message
+        if status is SolveStatus.NOT_BANG_BANG:
+            msg = f"grid solution is not bang-bang: {refined.message}"
+        tf = refined.tf if refined.success else grid.tf
+        alpha = refined.statics["alpha0"] if refined.success else grid.statics["alpha0"]
+        return DavideResult(status, tf, alpha, wrap(alpha - beta), grid, refined, defect,
+                            sweep, msg, candidates)
+
+    def solve_at(self, target: np.ndarray, alpha0: float) -> DavideResult:
+        """Minimum time at a given throwing angle, refined and checked."""
+        target = check_target(target, self.geom, alpha0=alpha0)
+        grid = self.solve_fixed(target, alpha0)
+        if not grid.success:
+            return self._failed(target, alpha0, grid)
+        return self._finish(target, grid, alpha0, None, [])
+
+    def _failed(self, target: np.ndarray, alpha0: float, grid: Solution | None,
+                sweep: SweepResult | None = None) -> DavideResult:
+        st = grid.status if grid is not None else SolveStatus.INFEASIBLE
+        msg = (f"no successful solve (status {st.value}); the target may be out of reach within "
+               f"tf <= {self.settings.tf_max} s with u_max = {self.geom.u_max} N")
+        if st is SolveStatus.SUCCESS:  # pragma: no cover - defensive
+            st = SolveStatus.ERROR
+        if st in (SolveStatus.ITERATION_LIMIT, SolveStatus.NUMERICAL_ERROR,
+                  SolveStatus.ACCEPTABLE, SolveStatus.ERROR, SolveStatus.NOT_SOLVED):
+            st = SolveStatus.UNREACHABLE if st is not SolveStatus.ACCEPTABLE else st
+        return DavideResult(st, math.nan, alpha0, wrap(alpha0 - bearing(target)), grid, None,
+                            math.inf, sweep, msg)
+
+    def optimise(self, target: np.ndarray, sweep: SweepResult | None = None) -> DavideResult:
+        """Global minimum time over the throwing angle (sweep, local solves, refinement)."""
+        target = check_target(target, self.geom)
+        sw = sweep if sweep is not None else self.sweep(target)
+        starts = sw.best(self.settings.local_starts)
+        if not starts:
+            return self._failed(target, bearing(target), None, sw)
+        candidates: list[dict[str, Any]] = []
+        best: Solution | None = None
+        for i in starts:
+            start = sw.solutions[i]
+            assert start is not None
+            sol = self.solve_free(target, start)
+            candidates.append({"start_alpha0": float(sw.alpha0[i]), "start_tf": float(sw.tf[i]),
+                               "status": sol.status.value, "tf": sol.tf,
+                               "alpha0": sol.statics["alpha0"]})
+            if not sol.success or sol.tf > start.tf + 1e-9:
+                sol = start  # the free solve must not lose the sweep's point
+            if best is None or sol.tf < best.tf:
+                best = sol
+        assert best is not None
+        return self._finish(target, best, None, sw, candidates)
+
+
+def solve_or_raise(result: DavideResult) -> DavideResult:
+    """Raise :class:`SolveError` unless ``result`` succeeded."""
+    if not result.success:
+        raise SolveError(f"davide_3d: {result.message or 'no solution'}", result.status,
+                         result.refined or result.grid)
+    return result
+
+
+SCHEMA = Schema(
+    kind="davide_3d",
+    sections={
+        "model": {
+            "b": Field("float", 0.3, lower=0.0, lower_open=True, unit="m",
+                       doc="half side of the equilateral platform (arm length)"),
+            "r": Field("float", 0.5, lower=0.0, lower_open=True, unit="m",
+                       doc="radius of the end-effector's circle at the throw"),
+            "omega0": Field("float", 2 * math.pi, unit="rad/s",
+                            doc="platform rate at the throw (counter-clockwise about +z)"),
+            "m": Field("float", 1.0, lower=0.0, lower_open=True, unit="kg", doc="end-effector mass"),
+            "g": Field("float", 0.0, lower=0.0, upper=100.0, unit="m/s^2",
+                       doc="gravity along -z (0 or 9.81)"),
+            "u_max": Field("float", 10.0, lower=0.0, lower_open=True, unit="N",
+                           doc="largest cable tension"),
+        },
+        "targets": {
+            "default": Field("vector", [1.5, 0.0, 0.0], length=3, unit="m",
+                             doc="target of `castopt solve davide_3d` without --target"),
+            "distances": Field("vector", [1.0, 1.5, 2.0], lower=0.0, lower_open=True, unit="m",
+                               doc="horizontal target distances of fig9 and the symmetry check"),
+            "height": Field("float", 0.0, unit="m", doc="target height z of fig9/fig10 (g = 0)"),
+            "grid_extent": Field("float", 2.0, lower=0.0, lower_open=True, unit="m",
+                                 doc="half width of fig10's square grid of targets"),
+            "grid_points": Field("int", 7, lower=2, upper=41, doc="fig10 grid points per axis"),
+            "bearings": Field("int", 8, lower=2, upper=64,
+                              doc="bearings per distance of the radial-symmetry check"),
+            "p2p_no_gravity": Field("vector", [1.5, 0.0, 0.0], length=3, unit="m",
+                                    doc="fig11 target (g = 0)"),
+            "p2p_gravity": Field("vector", [1.5, 0.0, -0.5], length=3, unit="m",
+                                 doc="fig12 target (g = 9.81)"),
+            "paper_bound": Field("float", 10.0, lower=0.0, lower_open=True, unit="N",
+                                 doc="symmetric bound |u_i| <= paper_bound of the comparison"),
+        },
+        "solver": {
+            "N": Field("int", 40, lower=8, upper=400, doc="multiple-shooting intervals"),
+            "substeps": Field("int", 1, lower=1, upper=20, doc="RK4 steps per interval"),
+            "tol": Field("float", 1e-9, lower=1e-14, upper=1e-3, doc="IPOPT tolerance"),
+            "max_iter": Field("int", 500, lower=10, upper=10000, doc="IPOPT iteration limit"),
+            "tf_max": Field("float", 10.0, lower=0.0, lower_open=True, unit="s",
+                            doc="upper bound of the final time"),
+            "sweep_points": Field("int", 24, lower=4, upper=512,
+                                  doc="fixed throwing angles of the coarse sweep"),
+            "local_starts": Field("int", 3, lower=1, upper=16,
+                                  doc="sweep minima refined with the angle free"),
+            "refine_segments": Field("int", 8, lower=1, upper=64,
+                                     doc="shooting segments per arc of the refinement"),
+            "refine_substeps": Field("int", 20, lower=1, upper=200,
+                                     doc="RK4 steps per refinement segment"),
+            "check_steps": Field("int", 4000, lower=100, upper=10**6,
+                                 doc="RK4 steps per arc of the independent check"),
+            "defect_tol": Field("float", 1e-8, lower=0.0, lower_open=True,
+                                doc="largest end-state error of the independent check"),
+        },
+    },
+)
