@@ -32,6 +32,8 @@ def sample_arcs(arcs: Any, x0: float, v0: float, m: float, n: int,
     """
     t = np.linspace(0.0, tf, n)
     tm = 0.5 * (t[:-1] + t[1:])
+    if not arcs:  # already at rest on the target: tf = 0
+        return np.tile([x0, v0], (n, 1)).astype(float), np.zeros((n - 1, 1))
     starts = np.array([a.t_start for a in arcs])
     acc = np.array([-a.side * a.level / m for a in arcs])
     levels = np.array([a.level for a in arcs])
@@ -117,6 +119,11 @@ class OneCableWorker(BatchWorker):
                               sol.crossing_times, 0, SolveStatus.SUCCESS)
         return self._numeric(x0, v0, warm)
 
+    @staticmethod
+    def _consistent(grid: Any, refined: Any) -> bool:
+        """The refined (exact) minimum time is not slower than the grid solution's."""
+        return refined.tf <= grid.tf * (1.0 + 1e-6) + 1e-9
+
     def _numeric(self, x0: float, v0: float, warm: dict | None) -> PointResult:
         from castopt.models.one_cable import check_instance
 
@@ -131,12 +138,15 @@ class OneCableWorker(BatchWorker):
             ocp = oc.problem(sides)
             nlp = oc.method.transcribe(ocp)
             grid = None
+            from_warm = False
             if warm is not None and sides in warm:
                 grid = nlp.solve(params, warm_start=warm[sides], raise_on_failure=False)
+                from_warm = True
                 iterations += grid.iterations
             if grid is None or not grid.success:
                 grid = nlp.solve(params, oc.guess(sides, x0, v0, self.xt),
                                  raise_on_failure=False)
+                from_warm = False
                 iterations += grid.iterations
             last_status = grid.status
             if not grid.success:
@@ -144,6 +154,19 @@ class OneCableWorker(BatchWorker):
             grids[sides] = grid
             refined = self.refinement.refine(ocp, grid, raise_on_failure=False)
             iterations += refined.iterations
+            if refined.success and not self._consistent(grid, refined) and from_warm:
+                # the grid solution is feasible for the exact problem, so the exact optimum is
+                # never slower: a slower refinement detected a wrong arc structure (this
+                # happens from warm-started grid solutions); redo this candidate cold
+                grid = nlp.solve(params, oc.guess(sides, x0, v0, self.xt),
+                                 raise_on_failure=False)
+                iterations += grid.iterations
+                if grid.success:
+                    refined = self.refinement.refine(ocp, grid, raise_on_failure=False)
+                    iterations += refined.iterations
+            if refined.success and not self._consistent(grid, refined):
+                last_status = SolveStatus.NUMERICAL_ERROR
+                continue
             last_status = refined.status
             if refined.success and (best is None or refined.tf < best[0] - 1e-12 * refined.tf):
                 best = (refined.tf, refined, sides)
