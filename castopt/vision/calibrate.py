@@ -223,7 +223,7 @@ def calibrate(world_markers: np.ndarray, detections: np.ndarray, *,
             matched = None
     if matched is None:
         matched = _similarity_match(world, image, max_roll)
-    for _ in range(2):  # fit, re-project, re-match with the homography
+    for _ in range(1):  # fit, re-project, re-match with the homography
         sel = matched >= 0
         if sel.sum() < 4:
             raise CalibrationError(f"only {int(sel.sum())} markers matched, need at least 4")
