@@ -1,7 +1,8 @@
 """Problem files: find, read and validate the TOML instances under ``problems/``.
 
 A problem file has a ``[problem]`` table naming its ``kind`` and sections of parameters
-(``[model]``, ``[defaults]``, ``[solver]``, …) declared by the kind's :class:`~castopt.params.Schema`.
+(``[model]``, ``[defaults]``, ``[solver]``, …) declared by the kind's
+:class:`~castopt.params.Schema`.
 ``load_problem_file("one_cable", overrides={"u_max": "2"})`` returns a :class:`ProblemFile` with
 validated values; the same function reads every kind.
 """
@@ -25,6 +26,7 @@ SCHEMAS: dict[str, str] = {
     "one_cable": "castopt.models.one_cable:SCHEMA",
     "planar_steering": "castopt.models.planar_steering:SCHEMA",
     "planar_manipulator": "castopt.models.planar_manipulator:SCHEMA",
+    "davide_3d": "castopt.models.davide_ocp:SCHEMA",
 }
 
 PROBLEMS_DIR = Path(__file__).resolve().parent.parent / "problems"
@@ -100,7 +102,8 @@ def parse_problem(raw: dict[str, Any], name: str, source: str) -> ProblemFile:
     """Validate an already-parsed problem mapping (as read from TOML)."""
     problem = raw.get("problem")
     if not isinstance(problem, dict) or "kind" not in problem:
-        raise ParameterError("problem.kind", f"missing in {source}; every problem file names its kind")
+        raise ParameterError("problem.kind",
+                             f"missing in {source}; every problem file names its kind")
     extra = sorted(set(problem) - {"kind", "description"})
     if extra:
         raise ParameterError(f"problem.{extra[0]}", f"unknown key in {source}")

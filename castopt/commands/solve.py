@@ -1,7 +1,7 @@
 """``castopt solve PROBLEM …``: solve one instance of a problem.
 
-Each problem has an adapter module ``castopt.commands.solve_<problem>`` exposing ``HELP`` (one line),
-``add_arguments(parser)`` and ``run(args) -> dict``; they are discovered here.
+Each problem has an adapter module ``castopt.commands.solve_<problem>`` exposing ``HELP``
+(one line), ``add_arguments(parser)`` and ``run(args) -> dict``; they are discovered here.
 """
 
 from __future__ import annotations

@@ -69,7 +69,8 @@ SCHEMA = Schema(
 def check_instance(x0: float, v0: float, xt: float) -> None:
     """Validate an initial state and target; raise :class:`ParameterError` naming the field."""
     for name, value in (("x0", x0), ("v0", v0), ("xt", xt)):
-        if not isinstance(value, int | float | np.floating | np.integer) or not math.isfinite(value):
+        number = isinstance(value, int | float | np.floating | np.integer)
+        if not number or not math.isfinite(value):
             raise ParameterError(name, f"must be a finite number, got {value!r}")
     if xt == 0.0:
         raise ParameterError("xt", "must be non-zero: the origin cannot be reached at rest "
@@ -131,6 +132,9 @@ class OneCable:
         Largest tension [N], > 0.
     N, substeps, tf_max, max_crossings, tol
         Solver settings (see ``problems/one_cable.toml``).
+    refine_margin
+        Candidates whose grid tf exceeds the best grid tf by more than this fraction are not
+        refined.
     """
 
     m: float = 1.0
@@ -140,6 +144,7 @@ class OneCable:
     tf_max: float = 100.0
     max_crossings: int = 4
     tol: float = 1e-9
+    refine_margin: float = 0.02
     _problems: dict[tuple[int, ...], OptimalControlProblem] = field(default_factory=dict,
                                                                      repr=False)
     _method: MultipleShooting | None = field(default=None, repr=False)
@@ -266,16 +271,22 @@ class OneCable:
         params = {"x0": x0, "v0": v0, "xt": xt}
         best: tuple[float, Solution, Solution, tuple[int, ...]] | None = None
         candidates: dict[int, tuple[str, float]] = {}
+        grids: list[tuple[Solution, tuple[int, ...]]] = []
         last_grid: Solution | None = None
         for sides in self.side_sequences(x0, v0, xt):
-            ocp = self.problem(sides)
-            grid = self.method.transcribe(ocp).solve(
+            grid = self.method.transcribe(self.problem(sides)).solve(
                 params, self.guess(sides, x0, v0, xt), raise_on_failure=False)
             last_grid = grid
-            if not grid.success:
-                candidates[len(sides) - 1] = (grid.status.value, grid.tf)
+            candidates[len(sides) - 1] = (grid.status.value, grid.tf)
+            if grid.success:
+                grids.append((grid, sides))
+        # The grid tf is within about a percent of the refined one: refine only candidates
+        # that can still win (the others keep their grid status and tf in `candidates`).
+        best_grid = min((g.tf for g, _ in grids), default=math.inf)
+        for grid, sides in sorted(grids, key=lambda gs: gs[0].tf):
+            if grid.tf > best_grid * (1 + self.refine_margin):
                 continue
-            refined = self._refinement.refine(ocp, grid, raise_on_failure=False)
+            refined = self._refinement.refine(self.problem(sides), grid, raise_on_failure=False)
             candidates[len(sides) - 1] = (refined.status.value, refined.tf)
             if refined.success and (best is None or refined.tf < best[0] - 1e-12 * refined.tf):
                 best = (refined.tf, grid, refined, sides)

@@ -26,7 +26,6 @@ from castopt.ocp.integrators import INTEGRATORS, as_sx_function, step_function
 from castopt.ocp.nlp import BuiltNLP, IpoptOptions, RawResult
 from castopt.ocp.problem import OptimalControlProblem
 from castopt.ocp.solution import Solution
-from castopt.ocp.status import SolveStatus
 
 
 @dataclass(frozen=True)

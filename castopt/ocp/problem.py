@@ -5,17 +5,13 @@ transcribed (see :mod:`castopt.ocp.multiple_shooting`). All functions are CasADi
 fixed signatures below, where ``s`` are the static decision variables (e.g. a throwing angle) and
 ``p`` the NLP parameters (e.g. initial state and target), both column vectors:
 
-=====================  =====================================  ==============================
-member                 signature                              meaning
-=====================  =====================================  ==============================
-phase ``dynamics``     ``(x, u, s, p) -> xdot``               ODE of the phase
-phase ``path``         ``(x, u, s, p) -> h``                  ``h >= 0`` at every node
-phase ``end``          ``(x, s, p) -> e``                     ``e == 0`` at the phase's end
-``initial_state``      ``(s, p) -> x0``                       ``x(0) == x0``
-``terminal_constraint````(xf, s, p) -> c``                    ``c == 0`` at ``tf``
-``terminal_cost``      ``(xf, tf, s, p) -> J``                scalar
-``running_cost``       ``(x, u, s, p) -> L``                  integrated over ``[0, tf]``
-=====================  =====================================  ==============================
+- phase ``dynamics``: ``(x, u, s, p) -> xdot``, the ODE of the phase;
+- phase ``path``: ``(x, u, s, p) -> h``, with ``h >= 0`` at every node;
+- phase ``end``: ``(x, s, p) -> e``, with ``e == 0`` at the phase's end;
+- ``initial_state``: ``(s, p) -> x0``, with ``x(0) == x0``;
+- ``terminal_constraint``: ``(xf, s, p) -> c``, with ``c == 0`` at ``tf``;
+- ``terminal_cost``: ``(xf, tf, s, p) -> J`` (scalar);
+- ``running_cost``: ``(x, u, s, p) -> L``, integrated over ``[0, tf]``.
 
 The objective is ``tf`` (when ``minimize_time``) + terminal cost + integral of the running cost.
 """
@@ -36,7 +32,8 @@ def _bounds(name: str, lo: Sequence[float], hi: Sequence[float], n: int) -> tupl
     lo_a = np.asarray(lo, dtype=float).reshape(-1)
     hi_a = np.asarray(hi, dtype=float).reshape(-1)
     if lo_a.size != n or hi_a.size != n:
-        raise ParameterError(name, f"expected {n} lower and upper bounds, got {lo_a.size}, {hi_a.size}")
+        raise ParameterError(name, f"expected {n} lower and upper bounds, "
+                                   f"got {lo_a.size}, {hi_a.size}")
     if np.any(np.isnan(lo_a)) or np.any(np.isnan(hi_a)):
         raise ParameterError(name, "bounds must not be NaN")
     if np.any(lo_a > hi_a):
@@ -137,7 +134,8 @@ class OptimalControlProblem:
         if not self.phases:
             raise ParameterError("phases", "at least one phase is needed")
         if not self.minimize_time and self.terminal_cost is None and self.running_cost is None:
-            raise ParameterError("objective", "set minimize_time, a terminal cost or a running cost")
+            raise ParameterError("objective",
+                                 "set minimize_time, a terminal cost or a running cost")
         for s in self.statics:
             if not (math.isfinite(s.lower) and math.isfinite(s.upper) and s.lower <= s.upper):
                 raise ParameterError(f"statics.{s.name}", "bounds must be finite, lower <= upper")
@@ -163,13 +161,15 @@ class OptimalControlProblem:
         return int(sum(self.parameters.values()))
 
     def parameter_vector(self, values: dict[str, object]) -> np.ndarray:
-        """Pack ``{name: value}`` into the parameter vector ``p``, checking names, sizes, finiteness."""
+        """Pack ``{name: value}`` into the parameter vector ``p`` (names, sizes, finiteness)."""
         missing = [k for k in self.parameters if k not in values]
         if missing:
-            raise ParameterError(missing[0], f"parameter missing; {self.name} needs {list(self.parameters)}")
+            raise ParameterError(missing[0], f"parameter missing; {self.name} needs "
+                                             f"{list(self.parameters)}")
         unknown = [k for k in values if k not in self.parameters]
         if unknown:
-            raise ParameterError(unknown[0], f"unknown parameter; {self.name} has {list(self.parameters)}")
+            raise ParameterError(unknown[0], f"unknown parameter; {self.name} has "
+                                             f"{list(self.parameters)}")
         parts = []
         for key, size in self.parameters.items():
             v = np.asarray(values[key], dtype=float).reshape(-1)

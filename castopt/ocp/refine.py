@@ -1,12 +1,12 @@
 """Bang-bang refinement: exact switching times from a multiple-shooting solution.
 
-A multiple-shooting solution of a time-optimal problem with bounded controls resolves switches only
-to the grid: the controls sit at their bounds except on one or two *transition* intervals. From such
-a solution :func:`detect_structure` reads the arc structure (per control, the sequence of levels, and
-per arc its phase); :class:`SwitchingTimeRefinement` then solves the *switching-time problem* whose
-unknowns are the arc durations (plus the static variables), each arc integrated accurately (RK4 on
-``segments`` shooting segments of ``substeps`` steps each). Its result has switching times and ``tf``
-exact to solver precision for the detected structure.
+A multiple-shooting solution of a time-optimal problem with bounded controls resolves switches
+only to the grid: the controls sit at their bounds except on one or two *transition* intervals.
+From such a solution :func:`detect_structure` reads the arc structure (per control, the sequence of
+levels, and per arc its phase); :class:`SwitchingTimeRefinement` then solves the *switching-time
+problem* whose unknowns are the arc durations (plus the static variables), each arc integrated
+accurately (RK4 on ``segments`` shooting segments of ``substeps`` steps each). Its result has
+switching times and ``tf`` exact to solver precision for the detected structure.
 
 A structure that is not bang-bang — a control at intermediate values for longer than a transition
 (a singular arc), or more switches than a limit (chattering) — is reported, not forced: the result
@@ -200,6 +200,71 @@ def detect_structure(
                         np.array(all_durs))
 
 
+def enrich_at_phase_boundaries(
+    problem: OptimalControlProblem, st: ArcStructure
+) -> tuple[ArcStructure, np.ndarray]:
+    """Add zero-length candidate arcs on both sides of every phase boundary.
+
+    A grid solution cannot show an arc shorter than about one interval next to a phase boundary
+    (e.g. a short coast right after a crossing). For each boundary and each control, an arc with
+    that control at its other bound is inserted, of zero duration, at the end of the phase before
+    and at the start of the phase after. Durations are bounded below by zero, so the enriched
+    switching-time problem contains the original one: its optimum is never worse, and arcs that do
+    not help stay at zero length (they are dropped from the result).
+
+    Returns
+    -------
+    (ArcStructure, numpy.ndarray)
+        The enriched structure and, per arc, the index of the original arc (-1 if inserted).
+    """
+    lo, hi = problem.u_bounds
+    levels, phases, durs, origin = [], [], [], []
+    n = len(st.phases)
+    for a in range(n):
+        k = int(st.phases[a])
+        first_of_phase = a == 0 or int(st.phases[a - 1]) != k
+        last_of_phase = a + 1 == n or int(st.phases[a + 1]) != k
+        if first_of_phase and a > 0:
+            for j in range(problem.nu):
+                lv = st.levels[a].copy()
+                lv[j] = hi[j] if lv[j] == lo[j] else lo[j]
+                levels.append(lv)
+                phases.append(k)
+                durs.append(0.0)
+                origin.append(-1)
+        levels.append(st.levels[a])
+        phases.append(k)
+        durs.append(st.durations[a])
+        origin.append(a)
+        if last_of_phase and a + 1 < n:
+            for j in range(problem.nu):
+                lv = st.levels[a].copy()
+                lv[j] = hi[j] if lv[j] == lo[j] else lo[j]
+                levels.append(lv)
+                phases.append(k)
+                durs.append(0.0)
+                origin.append(-1)
+    return (ArcStructure(np.array(levels), np.array(phases, dtype=int), np.array(durs),
+                         st.bang_bang, st.reason), np.array(origin, dtype=int))
+
+
+def _clean_arcs(arcs: list[ControlArc], tiny: float) -> tuple[ControlArc, ...]:
+    """Drop arcs of (numerically) zero length and merge equal neighbours in the same phase."""
+    out: list[ControlArc] = []
+    for a in arcs:
+        if a.duration <= tiny:
+            if out:
+                out[-1] = ControlArc(out[-1].levels, out[-1].phase, out[-1].t_start, a.t_end)
+            continue
+        if out and out[-1].levels == a.levels and out[-1].phase == a.phase:
+            out[-1] = ControlArc(a.levels, a.phase, out[-1].t_start, a.t_end)
+        elif out and out[-1].t_end != a.t_start:
+            out.append(ControlArc(a.levels, a.phase, out[-1].t_end, a.t_end))
+        else:
+            out.append(a)
+    return tuple(out)
+
+
 @dataclass
 class SwitchingTimeRefinement:
     """Switching-time optimisation for a fixed arc structure (NLPs cached per structure).
@@ -214,6 +279,9 @@ class SwitchingTimeRefinement:
         IPOPT settings of the switching-time NLP (tight by default).
     level_tol, max_transition, max_switches
         Passed to :func:`detect_structure`.
+    enrich
+        Add zero-length candidate arcs at phase boundaries
+        (:func:`enrich_at_phase_boundaries`) before solving.
     """
 
     segments: int = 4
@@ -223,6 +291,7 @@ class SwitchingTimeRefinement:
     level_tol: float = 1e-3
     max_transition: int = 2
     max_switches: int | None = None
+    enrich: bool = True
     _cache: dict[tuple, tuple[OptimalControlProblem, BuiltNLP]] = field(
         default_factory=dict, repr=False)
 
@@ -301,12 +370,114 @@ class SwitchingTimeRefinement:
         return BuiltNLP({"x": ca.vertcat(w, z), "p": p, "f": J, "g": gg}, lbw, ubw,
                         lbg_a, ubg_a, self.ipopt)
 
-    def nlp_for(self, problem: OptimalControlProblem, st: ArcStructure) -> BuiltNLP:
+    def nlp_for(self, problem: OptimalControlProblem, st: ArcStructure,
+                loose: bool = False) -> BuiltNLP:
         """The switching-time NLP of a structure (built once per problem and structure)."""
-        key = (id(problem), st.signature())
+        key = (id(problem), st.signature(), loose)
         if key not in self._cache:
-            self._cache[key] = (problem, self._build(problem, st))
+            nlp = self._build(problem, st)
+            if loose:
+                nlp.options = IpoptOptions(tol=1e-10, constr_viol_tol=1e-11, max_iter=300, extra=(
+                    ("bound_push", 1e-12), ("bound_frac", 1e-12), ("mu_init", 1e-9)))
+            self._cache[key] = (problem, nlp)
         return self._cache[key][1]
+
+    def _solve_structure(
+        self,
+        problem: OptimalControlProblem,
+        st: ArcStructure,
+        guess: Solution,
+        fix_statics: dict[str, float] | None,
+        loose: bool = False,
+        nodes: np.ndarray | None = None,
+    ) -> Solution:
+        """Solve the switching-time NLP of ``st`` from the trajectory ``guess``.
+
+        ``nodes`` (``(n_arcs * segments + 1, nx)``), when given, are the exact initial node states
+        (otherwise they are interpolated from ``guess``).
+        """
+        nlp = self.nlp_for(problem, st, loose)
+        p = problem.parameter_vector(guess.parameters)
+        G = self.segments
+        n_arcs = len(st.phases)
+        t_nodes = np.concatenate([[0.0], np.cumsum(np.repeat(st.durations / G, G))])
+        X0 = guess.state(t_nodes) if nodes is None else nodes
+        S0 = np.array([guess.statics[v.name] for v in problem.statics], dtype=float)
+        n_dummy = nlp.lbw.size - (n_arcs + X0.size + S0.size)
+        w0 = np.concatenate([st.durations, X0.ravel(), S0, np.zeros(n_dummy)])
+        lbw, ubw = nlp.lbw.copy(), nlp.ubw.copy()
+        s_start = n_arcs + X0.size
+        if fix_statics:
+            names = [v.name for v in problem.statics]
+            for name, value in fix_statics.items():
+                i = names.index(name)
+                lbw[s_start + i] = ubw[s_start + i] = value
+        raw = nlp.run(w0, p, lbw=lbw, ubw=ubw)
+        D = raw.w[:n_arcs]
+        X = raw.w[n_arcs:s_start].reshape(-1, problem.nx)
+        S = raw.w[s_start:s_start + problem.ns]
+        starts = np.concatenate([[0.0], np.cumsum(D)])
+        tf = float(np.sum(D))
+        arcs = _clean_arcs([ControlArc(tuple(float(v) for v in st.levels[a]), int(st.phases[a]),
+                                       float(starts[a]), float(starts[a + 1]))
+                            for a in range(n_arcs)], 1e-11 * max(tf, 1e-300))
+        return Solution(
+            problem=problem.name,
+            status=raw.status,
+            return_status=raw.return_status,
+            tf=tf,
+            t=np.concatenate([[0.0], np.cumsum(np.repeat(D / G, G))]),
+            x=X,
+            u=np.repeat(st.levels, G, axis=0),
+            phase_of_interval=np.repeat(st.phases, G),
+            phase_durations=np.array([float(np.sum(D[st.phases == k]))
+                                      for k in range(len(problem.phases))]),
+            statics={v.name: float(S[i]) for i, v in enumerate(problem.statics)},
+            parameters=dict(guess.parameters),
+            cost=raw.f,
+            iterations=raw.iterations,
+            wall_time=raw.wall_time,
+            max_violation=raw.max_violation,
+            state_names=problem.states,
+            control_names=problem.controls,
+            method=f"switching_time(arcs={len(arcs)}, segments={G}, rk4 x{self.substeps})",
+            arcs=arcs,
+        )
+
+    def _discover(self, problem: OptimalControlProblem, refined: Solution,
+                  fix_statics: dict[str, float] | None) -> Solution | None:
+        """Try zero-length arcs at the phase boundaries of a refined solution.
+
+        Starts exactly at ``refined`` (inserted arcs of zero length, their nodes at the boundary
+        state), so a candidate arc grows only if it lowers the cost. Returns the polished better
+        solution, or None when no candidate helps.
+        """
+        G = self.segments
+        # the structure actually solved (before cleaning), which maps one to one onto the nodes
+        base = ArcStructure(refined.u[::G].copy(), refined.phase_of_interval[::G].copy(),
+                            np.diff(refined.t)[::G] * G)
+        enriched, origin = enrich_at_phase_boundaries(problem, base)
+        rows = []
+        for a, o in enumerate(origin):
+            if o >= 0:
+                rows.append(refined.x[o * G:(o + 1) * G])
+            else:  # zero-length arc: every node at the boundary state
+                prev = [b for b in origin[:a] if b >= 0]
+                at = (prev[-1] + 1) * G if prev else 0
+                rows.append(np.repeat(refined.x[at:at + 1], G, axis=0))
+        nodes = np.vstack([*rows, refined.x[-1:]])
+        found = self._solve_structure(problem, enriched, refined, fix_statics, loose=True,
+                                      nodes=nodes)
+        if found.status not in (SolveStatus.SUCCESS, SolveStatus.ACCEPTABLE) or \
+                found.tf >= refined.tf * (1 - 1e-10):
+            return None
+        st = ArcStructure(np.array([a.levels for a in found.arcs]),
+                          np.array([a.phase for a in found.arcs], dtype=int),
+                          np.array([a.duration for a in found.arcs]))
+        polished = self._solve_structure(problem, st, found, fix_statics)
+        if not polished.success or polished.tf >= refined.tf:
+            return None
+        return polished
 
     def refine(
         self,
@@ -318,6 +489,12 @@ class SwitchingTimeRefinement:
         raise_on_failure: bool = True,
     ) -> Solution:
         """Refine ``solution`` to exact switching times.
+
+        With ``enrich`` and several phases, the structure is first *discovered*: zero-length
+        candidate arcs are added at the phase boundaries and the switching-time problem is solved
+        to a moderate tolerance; arcs that stay at zero length are dropped. The resulting
+        structure is then *polished* (solved to the tight tolerance, where it is not degenerate).
+        If the discovery does not converge, the detected structure is polished as it is.
 
         Parameters
         ----------
@@ -349,56 +526,16 @@ class SwitchingTimeRefinement:
                 raise SolveError(f"{problem.name}: structure is not bang-bang: {st.reason}",
                                  failed.status, failed)
             return failed
-        nlp = self.nlp_for(problem, st)
-        p = problem.parameter_vector(solution.parameters)
-        G = self.segments
-        n_arcs = len(st.phases)
-        t_nodes = np.concatenate([[0.0], np.cumsum(np.repeat(st.durations / G, G))])
-        X0 = solution.state(t_nodes)
-        S0 = np.array([solution.statics[v.name] for v in problem.statics], dtype=float)
-        n_dummy = nlp.lbw.size - (n_arcs + X0.size + S0.size)
-        w0 = np.concatenate([st.durations, X0.ravel(), S0, np.zeros(n_dummy)])
-        lbw, ubw = nlp.lbw.copy(), nlp.ubw.copy()
-        s_start = n_arcs + X0.size
-        if fix_statics:
-            names = [v.name for v in problem.statics]
-            for name, value in fix_statics.items():
-                i = names.index(name)
-                lbw[s_start + i] = ubw[s_start + i] = value
-        raw = nlp.run(w0, p, lbw=lbw, ubw=ubw)
-        D = raw.w[:n_arcs]
-        X = raw.w[n_arcs:n_arcs + (n_arcs * G + 1) * problem.nx].reshape(-1, problem.nx)
-        S = raw.w[s_start:s_start + problem.ns]
-        starts = np.concatenate([[0.0], np.cumsum(D)])
-        arcs = tuple(ControlArc(tuple(float(v) for v in st.levels[a]), int(st.phases[a]),
-                                float(starts[a]), float(starts[a + 1])) for a in range(n_arcs))
-        t = np.concatenate([[0.0], np.cumsum(np.repeat(D / G, G))])
-        phase_durs = np.array([float(np.sum(D[st.phases == k]))
-                               for k in range(len(problem.phases))])
-        refined = Solution(
-            problem=problem.name,
-            status=raw.status,
-            return_status=raw.return_status,
-            tf=float(np.sum(D)),
-            t=t,
-            x=X,
-            u=np.repeat(st.levels, G, axis=0),
-            phase_of_interval=np.repeat(st.phases, G),
-            phase_durations=phase_durs,
-            statics={v.name: float(S[i]) for i, v in enumerate(problem.statics)},
-            parameters=dict(solution.parameters),
-            cost=raw.f,
-            iterations=raw.iterations,
-            wall_time=raw.wall_time,
-            max_violation=raw.max_violation,
-            state_names=problem.states,
-            control_names=problem.controls,
-            method=f"switching_time(arcs={n_arcs}, segments={G}, rk4 x{self.substeps})",
-            arcs=arcs,
-        )
+        refined = self._solve_structure(problem, st, solution, fix_statics)
+        if self.enrich and len(problem.phases) > 1 and structure is None and refined.success:
+            for _ in range(3):
+                better = self._discover(problem, refined, fix_statics)
+                if better is None:
+                    break
+                refined = better
         if raise_on_failure and not refined.success:
             raise SolveError(f"{problem.name}: switching-time refinement failed "
-                             f"({raw.return_status})", refined.status, refined)
+                             f"({refined.return_status})", refined.status, refined)
         return refined
 
 

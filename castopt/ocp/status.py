@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 
-class SolveStatus(str, Enum):
+class SolveStatus(StrEnum):
     """Outcome of a solve.
 
     Only :attr:`SUCCESS` counts as success. :attr:`ACCEPTABLE` (IPOPT stopped at its "acceptable"

@@ -1,0 +1,50 @@
+"""``castopt solve one_cable``: minimum time of the 1-cable mass (Problem 2)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from castopt.params import parse_overrides
+from castopt.problems import load_problem_file
+
+HELP = "1-cable minimum-time problem (Problem 2): tf, arcs, switching times, status"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``solve one_cable``."""
+    parser.add_argument("--problem", default="one_cable", help="problem file (name or path)")
+    parser.add_argument("--x0", type=float, help="initial position [m] (default: problem file)")
+    parser.add_argument("--v0", type=float, help="initial velocity [m/s] (default: problem file)")
+    parser.add_argument("--xt", type=float, help="target position [m], non-zero")
+    parser.add_argument("--method", choices=("analytic", "numeric"), default="numeric",
+                        help="analytic (Pontryagin) or numeric (multiple shooting + refinement)")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Solve one instance and return the result as a dict."""
+    from castopt.models.one_cable import OneCable
+
+    pf = load_problem_file(args.problem, parse_overrides(args.set))
+    d = pf.values["defaults"]
+    x0 = d["x0"] if args.x0 is None else args.x0
+    v0 = d["v0"] if args.v0 is None else args.v0
+    xt = d["xt"] if args.xt is None else args.xt
+    model = OneCable.from_file(pf)
+    out: dict[str, Any] = {"problem": pf.name, "method": args.method, "x0": x0, "v0": v0,
+                           "xt": xt, "m": model.m, "u_max": model.u_max}
+    if args.method == "analytic":
+        sol = model.analytic(x0, v0, xt)
+        out.update(status="success", tf=sol.tf)
+    else:
+        sol = model.numeric(x0, v0, xt)
+        out.update(status=sol.status.value, tf=sol.tf,
+                   grid_tf=sol.grid.tf, grid_status=sol.grid.status.value,
+                   iterations=sol.grid.iterations + sol.refined.iterations,
+                   candidates={str(k): {"status": s, "tf": t} for k, (s, t) in
+                               sol.candidates.items()})
+    out["arcs"] = [{"u": a.level, "side": a.side, "t_start": a.t_start, "t_end": a.t_end}
+                   for a in sol.arcs]
+    out["switching_times"] = list(sol.switching_times)
+    out["crossing_times"] = list(sol.crossing_times)
+    return out

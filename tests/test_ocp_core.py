@@ -1,0 +1,168 @@
+"""The optimal-control core on problems with known answers."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from castopt.errors import ParameterError, SolveError
+from castopt.ocp import (
+    MultipleShooting,
+    OptimalControlProblem,
+    Phase,
+    Solution,
+    SolveStatus,
+    StaticVariable,
+    SwitchingTimeRefinement,
+    detect_structure,
+    refine_switching,
+)
+
+
+def double_integrator(tf_max: float = 20.0, running_cost: bool = False) -> OptimalControlProblem:
+    """x'' = u, |u| <= 1, from (x0 * scale, 0) to (0, 0); the optimum is 2 sqrt(|x0 scale|)."""
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    s = ca.SX.sym("s", 1)
+    p = ca.SX.sym("p", 1)
+    f = ca.Function("f", [x, u, s, p], [ca.vertcat(x[1], u)])
+    L = ca.Function("L", [x, u, s, p], [u**2]) if running_cost else None
+    return OptimalControlProblem(
+        name="double_integrator",
+        states=("x", "v"),
+        controls=("u",),
+        phases=(Phase(f),),
+        x_bounds=([-np.inf] * 2, [np.inf] * 2),
+        u_bounds=([-1.0], [1.0]),
+        tf_bounds=(0.01, tf_max),
+        initial_state=ca.Function("x0", [s, p], [ca.vertcat(p[0] * s[0], 0)]),
+        parameters={"x0": 1},
+        statics=(StaticVariable("scale", 0.5, 2.0, 1.0),),
+        terminal_constraint=ca.Function("c", [x, s, p], [x]),
+        running_cost=L,
+        minimize_time=True,
+    )
+
+
+@pytest.fixture(scope="module")
+def problem() -> OptimalControlProblem:
+    return double_integrator()
+
+
+@pytest.fixture(scope="module")
+def method() -> MultipleShooting:
+    return MultipleShooting(N=40)
+
+
+@pytest.mark.parametrize("x0", [0.7, 1.0, 3.0])
+def test_grid_then_refined_time_optimal(problem, method, x0):
+    grid = method.solve(problem, {"x0": x0}, guess={"tf": 2.0}, fix_statics={"scale": 1.0})
+    exact = 2.0 * np.sqrt(x0)
+    assert grid.status is SolveStatus.SUCCESS
+    assert abs(grid.tf - exact) < 2e-2 * exact
+    refined = refine_switching(problem, grid, fix_statics={"scale": 1.0})
+    assert refined.success
+    assert refined.tf == pytest.approx(exact, rel=1e-10)
+    # one switch, from -1 to +1, at half time
+    assert [a.levels[0] for a in refined.arcs] == [-1.0, 1.0]
+    assert refined.switching_times()["u"] == pytest.approx([exact / 2], rel=1e-10)
+    assert np.all(np.abs(refined.u) <= 1.0)
+
+
+def test_nlp_built_once_and_reused(problem, method):
+    nlp = method.transcribe(problem)
+    assert method.transcribe(problem) is nlp
+    for x0 in (0.8, 1.2, 1.6):
+        nlp.solve({"x0": x0}, guess={"tf": 2.0}, fix_statics={"scale": 1.0})
+    assert len(nlp.built._solvers) == 1
+
+
+def test_static_variable_is_optimised(problem, method):
+    sol = method.solve(problem, {"x0": 1.0}, guess={"tf": 2.0})
+    # the fastest start is the one closest to the origin: scale at its lower bound
+    assert sol.statics["scale"] == pytest.approx(0.5, abs=1e-6)
+    assert sol.tf == pytest.approx(2 * np.sqrt(0.5), rel=2e-2)
+
+
+def test_warm_start_takes_fewer_iterations(problem, method):
+    cold = method.solve(problem, {"x0": 1.0}, guess={"tf": 2.0}, fix_statics={"scale": 1.0})
+    warm = method.solve(problem, {"x0": 1.05}, warm_start=cold, fix_statics={"scale": 1.0})
+    assert warm.success
+    assert warm.iterations < cold.iterations
+
+
+def test_infeasible_raises_with_status_or_returns_failed():
+    short = double_integrator(tf_max=0.5)  # 2 sqrt(1) = 2 > 0.5: unreachable in time
+    method = MultipleShooting(N=20)
+    with pytest.raises(SolveError) as info:
+        method.solve(short, {"x0": 1.0}, guess={"tf": 0.4}, fix_statics={"scale": 1.0})
+    assert not info.value.status.success
+    failed = method.solve(short, {"x0": 1.0}, guess={"tf": 0.4}, fix_statics={"scale": 1.0},
+                          raise_on_failure=False)
+    assert failed.status is not SolveStatus.SUCCESS
+    assert failed.status is info.value.status
+
+
+def test_singular_structure_is_reported_not_forced():
+    problem = double_integrator(running_cost=True)  # u^2 cost: interior controls
+    grid = MultipleShooting(N=40).solve(problem, {"x0": 1.0}, guess={"tf": 2.0},
+                                        fix_statics={"scale": 1.0})
+    structure = detect_structure(problem, grid)
+    assert not structure.bang_bang
+    assert "intermediate" in structure.reason
+    out = SwitchingTimeRefinement().refine(problem, grid, raise_on_failure=False)
+    assert out.status is SolveStatus.NOT_BANG_BANG
+    with pytest.raises(SolveError):
+        refine_switching(problem, grid)
+
+
+def test_solution_round_trips_through_arrays(problem, method):
+    sol = refine_switching(problem, method.solve(problem, {"x0": 1.0}, guess={"tf": 2.0},
+                                                 fix_statics={"scale": 1.0}),
+                           fix_statics={"scale": 1.0})
+    back = Solution.from_arrays(sol.to_arrays(), problem=problem.name, state_names=problem.states,
+                                control_names=problem.controls, static_names=("scale",))
+    assert back.status is sol.status
+    assert back.tf == sol.tf
+    np.testing.assert_array_equal(back.x, sol.x)
+    assert back.arcs == sol.arcs
+
+
+def test_status_mapping_acceptable_is_not_success():
+    assert SolveStatus.from_casadi_stats({"return_status": "Solve_Succeeded"}).success
+    acc = SolveStatus.from_casadi_stats({"return_status": "Solved_To_Acceptable_Level",
+                                         "success": True})
+    assert acc is SolveStatus.ACCEPTABLE and not acc.success
+    assert SolveStatus.from_casadi_stats(
+        {"return_status": "Maximum_Iterations_Exceeded"}) is SolveStatus.ITERATION_LIMIT
+    assert SolveStatus.from_casadi_stats(
+        {"return_status": "Infeasible_Problem_Detected"}) is SolveStatus.INFEASIBLE
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [({"tf_bounds": (0.0, 1.0)}, "tf_min"), ({"tf_bounds": (1.0, 0.5)}, "tf_max"),
+     ({"u_bounds": ([1.0], [-1.0])}, "u_bounds"), ({"u_bounds": ([-np.inf], [1.0])}, "u_bounds")],
+)
+def test_bad_problem_definitions(change, field):
+    base = double_integrator()
+    kwargs = {k: getattr(base, k) for k in base.__dataclass_fields__}
+    kwargs.update(change)
+    with pytest.raises(ParameterError) as info:
+        OptimalControlProblem(**kwargs)
+    assert info.value.field == field
+
+
+def test_bad_parameters(problem, method):
+    nlp = method.transcribe(problem)
+    with pytest.raises(ParameterError, match="x0"):
+        nlp.solve({}, guess={"tf": 2.0})
+    with pytest.raises(ParameterError, match="finite"):
+        nlp.solve({"x0": float("nan")}, guess={"tf": 2.0})
+    with pytest.raises(ParameterError, match="scale"):
+        nlp.solve({"x0": 1.0}, guess={"tf": 2.0}, fix_statics={"scale": 5.0})
+    with pytest.raises(ParameterError, match="N"):
+        MultipleShooting(N=0)
+    with pytest.raises(ParameterError, match="integrator"):
+        MultipleShooting(integrator="magic")
