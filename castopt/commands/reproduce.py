@@ -1,0 +1,34 @@
+"""``castopt reproduce [--quick] [--out DIR]``: every figure and the report of claims."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add the ``reproduce`` command."""
+    parser = sub.add_parser("reproduce", parents=[common],
+                            help="solve every problem, draw every figure, write REPORT.md")
+    parser.add_argument("--out", default="out", help="output folder (default: out)")
+    parser.add_argument("--quick", action="store_true",
+                        help="coarser grids and fewer trials (under 5 minutes on 2 cores)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+    """Run the reproduction; exit code 1 when a figure or a claim could not be made."""
+    from castopt.reproduce import run as reproduce
+
+    progress = None if args.json else (lambda line: print(f"... {line}", file=sys.stderr,
+                                                          flush=True))
+    report = reproduce(args.out, quick=args.quick, progress=progress)
+    summary = report.summary()
+    if not args.json:
+        summary = {"out": summary["out"], "seconds": summary["seconds"], "ok": summary["ok"],
+                   "report": f"{args.out}/REPORT.md",
+                   "figures": {k: v.get("path", "FAILED: " + v.get("error", ""))
+                               for k, v in summary["figures"].items()},
+                   "claims": {c.name: f"{c.ours} (agree: {c.agree})" for c in report.claims}}
+    return summary, 0 if report.ok else 1

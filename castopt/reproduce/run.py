@@ -1,0 +1,158 @@
+"""Run the reproduction: figures, claims, report."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import shlex
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import castopt
+
+
+@dataclass
+class Claim:
+    """One claim of the paper, checked against our result.
+
+    Attributes
+    ----------
+    name
+        Short name (``"optimal throwing angle"``).
+    paper
+        What the paper states (value or sentence).
+    ours
+        What we measured, with units.
+    agree
+        ``True``/``False``, or ``None`` when the comparison is not meaningful.
+    explanation
+        Why they agree or not; how it was measured.
+    details
+        Measured numbers behind ``ours`` (JSON-able).
+    seconds
+        Time the check took.
+    """
+
+    name: str
+    paper: str
+    ours: str
+    agree: bool | None
+    explanation: str
+    details: dict[str, Any] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+@dataclass
+class ReproductionReport:
+    """What :func:`run` produced."""
+
+    out: str
+    quick: bool
+    claims: list[Claim]
+    figures: dict[str, dict[str, Any]]
+    seconds: float
+    command: str
+
+    @property
+    def ok(self) -> bool:
+        """True when every figure was written and every claim evaluated (agreeing or not)."""
+        return all("path" in f for f in self.figures.values()) and all(
+            not c.ours.startswith("error") for c in self.claims)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-able summary."""
+        return {"out": self.out, "quick": self.quick, "seconds": round(self.seconds, 2),
+                "command": self.command, "ok": self.ok,
+                "figures": self.figures, "claims": [asdict(c) for c in self.claims]}
+
+
+def _markdown(report: ReproductionReport) -> str:
+    def cell(text: Any) -> str:
+        return str(text).replace("|", "\\|").replace("\n", " ")
+
+    mark = {True: "yes", False: "**no**", None: "n/a"}
+    lines = [
+        "# castopt reproduction report",
+        "",
+        f"Made by `{report.command}` (castopt {castopt.__version__}) in "
+        f"{report.seconds:.1f} s{' (quick mode: coarser grids, fewer trials)' if report.quick else ''}.",
+        "Every number below was computed by that run.",
+        "",
+        "## Claims of the paper",
+        "",
+        "| claim | paper | ours | agree | why |",
+        "|---|---|---|---|---|",
+    ]
+    for c in report.claims:
+        lines.append(f"| {cell(c.name)} | {cell(c.paper)} | {cell(c.ours)} | {mark[c.agree]} | "
+                     f"{cell(c.explanation)} |")
+    lines += ["", "## Figures", "", "| figure | file | seconds |", "|---|---|---|"]
+    for name, info in report.figures.items():
+        where = f"[{Path(info['path']).name}]({Path(info['path']).name})" if "path" in info \
+            else f"failed: {cell(info.get('error', ''))}"
+        lines.append(f"| {name} | {where} | {info.get('seconds', 0):.1f} |")
+    lines += ["", "Each PNG has a JSON sidecar with the command and parameters that made it.", ""]
+    return "\n".join(lines)
+
+
+def _figure_names() -> list[str]:
+    from castopt.commands.figures import available
+
+    return available()
+
+
+def run(out: str | Path = "out", quick: bool = False,
+        progress: Callable[[str], None] | None = None) -> ReproductionReport:
+    """Draw every figure, evaluate every claim, write ``REPORT.md`` and ``summary.json``.
+
+    Parameters
+    ----------
+    out
+        Output folder (created).
+    quick
+        Coarser grids and fewer trials (the ``make demo`` setting, under 5 minutes).
+    progress
+        Called with a line of text as each step starts (e.g. ``print``).
+    """
+    from castopt.figures.save import save_figure
+    from castopt.reproduce import claims as claims_module
+
+    say = progress or (lambda _line: None)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    command = " ".join(shlex.quote(a) for a in sys.argv) or "castopt reproduce"
+    figures: dict[str, dict[str, Any]] = {}
+    for name in _figure_names():
+        say(f"figure {name}")
+        t0 = time.perf_counter()
+        try:
+            fig = importlib.import_module(f"castopt.figures.{name}").make(quick=quick)
+            path = save_figure(fig, out / f"{name}.png", name=name, quick=quick)
+            figures[name] = {"path": str(path), "seconds": time.perf_counter() - t0}
+        except Exception as exc:  # report the failure in the report, keep going
+            figures[name] = {"error": f"{type(exc).__name__}: {exc}",
+                             "traceback": traceback.format_exc(limit=4),
+                             "seconds": time.perf_counter() - t0}
+    results: list[Claim] = []
+    for check in claims_module.CLAIMS:
+        say(f"claim {check.__name__}")
+        t0 = time.perf_counter()
+        try:
+            claim = check(quick=quick)
+        except Exception as exc:
+            claim = Claim(check.__doc__.strip().splitlines()[0] if check.__doc__ else
+                          check.__name__, "", f"error: {type(exc).__name__}: {exc}", None,
+                          traceback.format_exc(limit=3))
+        claim.seconds = time.perf_counter() - t0
+        results.append(claim)
+    report = ReproductionReport(str(out), quick, results, figures,
+                                time.perf_counter() - t_start, command)
+    (out / "REPORT.md").write_text(_markdown(report))
+    (out / "summary.json").write_text(json.dumps(report.summary(), indent=2, default=str) + "\n")
+    return report
