@@ -76,11 +76,12 @@ def _markdown(report: ReproductionReport) -> str:
         return str(text).replace("|", "\\|").replace("\n", " ")
 
     mark = {True: "yes", False: "**no**", None: "n/a"}
+    mode = " (quick mode: coarser grids, fewer trials)" if report.quick else ""
     lines = [
         "# castopt reproduction report",
         "",
         f"Made by `{report.command}` (castopt {castopt.__version__}) in "
-        f"{report.seconds:.1f} s{' (quick mode: coarser grids, fewer trials)' if report.quick else ''}.",
+        f"{report.seconds:.1f} s{mode}.",
         "Every number below was computed by that run.",
         "",
         "## Claims of the paper",
