@@ -17,6 +17,7 @@ Run: ``.venv/bin/python bench/run.py vision`` (``--quick``: 100 positions, fewer
 
 from __future__ import annotations
 
+import os
 import time
 
 import cv2
@@ -190,6 +191,7 @@ def main(quick: bool) -> None:
         base.calibrate(frame)
         base.process(frame)
 
+    load_before = os.getloadavg()[0]
     timings = {
         "Tracker.process (calibration reused)": latency(tracker.process, frames, calls),
         "Tracker.process (re-calibrate every frame)": latency(every.process, frames, calls),
@@ -197,6 +199,8 @@ def main(quick: bool) -> None:
                                                              frames, calls),
         "baseline (full-frame, re-calibrate every frame)": latency(base_every, frames, calls),
     }
+    load_after = os.getloadavg()[0]
+    figures["load_average_1min"] = {"before_timing": load_before, "after_timing": load_after}
     ref = timings["Tracker.process (calibration reused)"]["median"]
     lat_lines = ["| processing per 640x480 frame | calls | median ms | p90 ms | p99 ms | "
                  "max ms | median / ours |", "|---|---|---|---|---|---|---|"]
@@ -221,6 +225,9 @@ def main(quick: bool) -> None:
         "8 red markers (radius 3 cm) around the workspace. The tracker is calibrated once from a "
         "target-free frame of the same scenario. Last column: RMS over the nominal RMS.",
         "", "## Per-frame latency (after 50 warm-up calls)", "", *lat_lines, "",
+        f"1-minute load average {load_before:.2f} before and {load_after:.2f} after the timing "
+        f"on {os.cpu_count()} cores: above the core count the tail (p90, p99) is the scheduler "
+        "preempting the process, not the tracker's work.", "",
         "## Partial occlusion: statuses and the error of accepted frames", "",
         "A box hides a chord of the target (the given fraction of its diameter; the hidden side "
         "cycles through right, left, top, bottom).", "", *occ_lines,
