@@ -1,0 +1,357 @@
+"""Online steering controllers with one interface: ``step(time, state, measurement) -> command``.
+
+``state`` is the measured joint state of the planar manipulator ``(q1, q2, q3, q1d, q2d, q3d)``;
+``measurement`` the latest :class:`~castopt.sim.planar_control.TargetMeasurement` or None; the
+command a :class:`~castopt.sim.planar_control.SteeringCommand` (a tension in ``[0, u_max]`` or the
+brake). Every controller recomputes only when a *new* measurement arrives (a new ``stamp``) and
+holds its command in between (``hold_until = inf``: the simulator calls it again at the next
+frame). Each keeps ``status`` (a short word) and ``history`` (one :class:`StepRecord` per
+decision).
+
+- :class:`ImpulseController` -- Sec. II-B-1: free unwinding, brake at the braking time (Eq. 8
+  corrected, :func:`castopt.analytic.ballistic.braking_time_kernel`).
+- :class:`VariationalController` -- Sec. II-B-2: nominal constant tension from the table, the
+  convex variational correction, Gauss-Newton refinement on the flight model while the budget
+  lasts (:func:`castopt.core.online.variational_step`).
+- :class:`ResolveController` -- the reference: the constant-tension problem re-solved by
+  CasADi/IPOPT at each measurement (:mod:`castopt.online.resolve`).
+
+A non-finite measurement (or state) never reaches the numerics: the last command is held and the
+status says ``measurement_nan_hold``.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from castopt.analytic.ballistic import braking_time_kernel
+from castopt.core import online as ok
+from castopt.core import planar_manipulator as pm
+from castopt.online.table import NominalTable
+from castopt.sim.planar_control import SteeringCommand, TargetMeasurement
+
+BRAKE = SteeringCommand(0.0, True, math.inf)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One decision: time, target used, tension (NaN for the brake law), status, compute time."""
+
+    time: float
+    target: tuple[float, float]
+    tension: float
+    status: str
+    compute_s: float
+    extra: tuple[float, ...] = ()
+
+
+def status_words(bits: int) -> str:
+    """Readable status of :func:`castopt.core.online.variational_step` bits."""
+    words = []
+    if bits & ok.ST_OUTSIDE:
+        words.append("outside_table_bounded_solve_from_nearest_entry")
+    elif bits & ok.ST_TABLE:
+        words.append("table")
+    if bits & ok.ST_NO_ENTRY:
+        words.append("no_valid_entry_fallback")
+    if bits & ok.ST_CONVERGED:
+        words.append("refined_converged")
+    if bits & ok.ST_BUDGET:
+        words.append("refined_budget_ended")
+    if bits & ok.ST_CLIPPED:
+        words.append("at_bound")
+    if bits & ok.ST_NONFINITE:
+        words.append("nonfinite_kept_last")
+    if bits & ok.ST_FLIGHT_FAIL:
+        words.append("flight_not_evaluable")
+    return "+".join(words) or "none"
+
+
+def _finite_measurement(meas: TargetMeasurement | None) -> bool:
+    return meas is not None and all(math.isfinite(v) for v in meas.position)
+
+
+class _Base:
+    """Shared bookkeeping: new-measurement detection, NaN hold, history."""
+
+    def __init__(self, P: np.ndarray, u_max: float) -> None:
+        self.P = np.ascontiguousarray(P, dtype=float)
+        self.u_max = float(u_max)
+        self.u_last = 0.0
+        self.last_stamp = -math.inf
+        self.status = "waiting"
+        self.history: list[StepRecord] = []
+        self.nan_holds = 0
+
+    def _new(self, meas: TargetMeasurement | None) -> bool:
+        return meas is not None and meas.stamp != self.last_stamp
+
+    def _hold(self, time: float, meas: TargetMeasurement | None, state: np.ndarray) -> bool:
+        """True (and the status set) when this measurement or state cannot be used."""
+        if not _finite_measurement(meas) or not np.all(np.isfinite(state)):
+            self.status = "measurement_nan_hold" if not _finite_measurement(meas) \
+                else "state_nan_hold"
+            self.nan_holds += 1
+            pos = meas.position if meas is not None else (math.nan, math.nan)
+            self.history.append(StepRecord(time, tuple(pos), self.u_last, self.status, 0.0))
+            return True
+        return False
+
+    def _flight_state(self, state: np.ndarray) -> tuple[np.ndarray, float, float]:
+        x = np.ascontiguousarray(state, dtype=float)
+        xe, ye, vx, vy = pm.kinematics(x, self.P)
+        hx, hy = pm.departure_point(x[0], self.P)
+        return np.array([xe, ye, vx, vy]), hx, hy
+
+
+class ImpulseController(_Base):
+    """Impulse-based steering: tension 0, then the brake at the braking time of the latest
+    measurement (recomputed at each new one; a NaN measurement keeps the schedule).
+
+    Parameters
+    ----------
+    P
+        Model parameter vector of the controller (``castopt.core.planar_manipulator``).
+    dt
+        Control period [s]; the brake engages at the period nearest ``t_b``.
+    """
+
+    name = "impulse"
+
+    def __init__(self, P: np.ndarray, dt: float, u_max: float = 10.0) -> None:
+        super().__init__(P, u_max)
+        self.dt = float(dt)
+        self.brake_at = math.nan
+        self.braked = False
+
+    def step(self, time: float, state: np.ndarray,
+             measurement: TargetMeasurement | None) -> SteeringCommand:
+        """Tension 0 until the braking time, then the brake (held)."""
+        if self.braked:
+            return BRAKE
+        if self._new(measurement):
+            self.last_stamp = measurement.stamp
+            if not self._hold(time, measurement, state):
+                t0 = _time.perf_counter()
+                xi, hx, hy = self._flight_state(state)
+                tx, ty = measurement.position
+                R = math.hypot(hx - tx, hy - ty)
+                tb = braking_time_kernel(xi[0], xi[1], xi[2], xi[3], hx, hy, R,
+                                         self.P[pm.GRAV])
+                if math.isnan(tb):
+                    self.status = "no_braking_time_hold_schedule"
+                else:
+                    self.status = "scheduled"
+                    self.brake_at = time + tb
+                self.history.append(StepRecord(time, (tx, ty), 0.0, self.status,
+                                               _time.perf_counter() - t0, (self.brake_at,)))
+        if math.isfinite(self.brake_at) and self.brake_at - time < 0.5 * self.dt:
+            self.braked = True
+            self.status = "braked"
+            return BRAKE
+        return SteeringCommand(0.0, False, self.brake_at if math.isfinite(self.brake_at)
+                               else math.inf)
+
+
+class VariationalController(_Base):
+    """Table nominal + variational correction + Newton refinement (Sec. II-B-2).
+
+    Parameters
+    ----------
+    P
+        Controller's model parameters (``m3``, ``g``, geometry).
+    table
+        The :class:`~castopt.online.table.NominalTable`.
+    u_max
+        Tension bound [N].
+    budget_steps
+        RK4 steps the Gauss-Newton refinement may spend inside the table's domain ("while
+        time allows"; ~2 flights with the default); ``0`` = table + correction only.
+    outside_budget_steps
+        The same outside the domain (the bounded solve from the nearest entry).
+    h
+        RK4 step of the refinement flights [s].
+    horizon
+        Largest remaining flight time [s].
+    lead
+        Aim at the target extrapolated by its measured velocity to the predicted arrival
+        (``False``: the measured position, as in the paper).
+    """
+
+    name = "variational"
+
+    def __init__(self, P: np.ndarray, table: NominalTable, u_max: float = 10.0,
+                 budget_steps: int = 1500, outside_budget_steps: int = 3000, h: float = 4e-3,
+                 horizon: float = 2.0, tol_u: float = 1e-7, lead: bool = False) -> None:
+        super().__init__(P, u_max)
+        self.table = table
+        self.m = float(self.P[pm.M3])
+        self.g = float(self.P[pm.GRAV])
+        self.y_ground = float(table.meta.get("y_ground", 0.0))
+        self.budget_steps = int(budget_steps)
+        self.outside_budget_steps = int(outside_budget_steps)
+        self.h = float(h)
+        self.horizon = float(horizon)
+        self.tol_u = float(tol_u)
+        self.lead = bool(lead)
+        self.t_throw = math.nan
+        self.x0_hat = math.nan
+        self.H_nom = np.zeros(2)
+        self.work = np.empty((9, ok.NL))
+        self.row = np.empty(ok.ROW_SIZE)
+        self.qc = np.empty(3)
+        self.q = np.empty(3)
+        self.wi = np.zeros(3, dtype=np.int64)
+        self.wf = np.zeros(3)
+        self.dxi = np.empty(4)
+        self.out = np.empty(12)
+        self.prev_meas: TargetMeasurement | None = None
+        self.tf_pred = math.nan
+
+    def start(self, time: float, xi: np.ndarray, H: tuple[float, float]) -> None:
+        """Register the throw: its time and the nearest nominal throw of the table."""
+        self.t_throw = float(time)
+        rel = np.array([xi[0] - H[0], xi[1] - H[1], xi[2], xi[3]])
+        self.x0_hat, self.H_nom = self.table.match_throw(rel)
+
+    def solve(self, time: float, xi: np.ndarray, hx: float, hy: float, tx: float,
+              ty: float) -> tuple[float, int]:
+        """One variational step from a flight state (the arrays form of :meth:`step`)."""
+        t = self.table
+        self.q[0] = self.x0_hat
+        self.q[1] = time - self.t_throw
+        self.q[2] = tx - hx + self.H_nom[0] - self.x0_hat
+        bits = ok.variational_step(
+            t.axes_flat, t.offsets, t.sizes, t.values, t.valid, self.q, xi, hx, hy,
+            self.H_nom[0], self.H_nom[1], tx, ty, self.m, self.g, self.y_ground,
+            self.horizon, self.h, self.u_max, self.u_last, self.budget_steps,
+            self.outside_budget_steps, self.tol_u, self.out, self.work, self.row, self.qc,
+            self.wi, self.wf, self.dxi)
+        return float(self.out[0]), int(bits)
+
+    def step(self, time: float, state: np.ndarray,
+             measurement: TargetMeasurement | None) -> SteeringCommand:
+        """The tension for the latest measurement (held until the next one)."""
+        if self._new(measurement):
+            self.last_stamp = measurement.stamp
+            if not self._hold(time, measurement, state):
+                t0 = _time.perf_counter()
+                xi, hx, hy = self._flight_state(state)
+                if not math.isfinite(self.t_throw):
+                    self.start(time, xi, (hx, hy))
+                tx, ty = self._aim(time, measurement)
+                u, bits = self.solve(time, xi, hx, hy, tx, ty)
+                self.u_last = u
+                self.status = status_words(bits)
+                self.tf_pred = float(self.out[5])
+                self.history.append(StepRecord(time, (tx, ty), u, self.status,
+                                               _time.perf_counter() - t0,
+                                               (float(self.out[1]), float(self.out[2]),
+                                                float(self.out[9]), float(self.out[7]))))
+                self.prev_meas = measurement
+        return SteeringCommand(self.u_last, False, math.inf)
+
+    def _aim(self, time: float, meas: TargetMeasurement) -> tuple[float, float]:
+        tx, ty = meas.position
+        prev = self.prev_meas
+        if self.lead and prev is not None and meas.stamp > prev.stamp and \
+                math.isfinite(self.tf_pred) and _finite_measurement(prev):
+            dt = meas.stamp - prev.stamp
+            vx = (tx - prev.position[0]) / dt
+            lead = (time - meas.stamp) + self.tf_pred
+            return tx + vx * lead, ty
+        return tx, ty
+
+
+class ResolveController(_Base):
+    """The reference: the constant-tension problem re-solved by CasADi/IPOPT per measurement.
+
+    The first solve starts from the lean kernel's global scan; later ones from the previous
+    solution. A failed solve holds the last command (status says ``solve_failed_hold`` and
+    IPOPT's word).
+    """
+
+    name = "resolve"
+
+    def __init__(self, P: np.ndarray, u_max: float = 10.0, y_ground: float = 0.0,
+                 n_steps: int = 60, horizon: float = 2.0) -> None:
+        from castopt.online.resolve import ConstantTensionNLP
+
+        super().__init__(P, u_max)
+        self.m = float(self.P[pm.M3])
+        self.g = float(self.P[pm.GRAV])
+        self.y_ground = float(y_ground)
+        self.horizon = float(horizon)
+        self.nlp = ConstantTensionNLP(self.m, self.g, y_ground, self.u_max, n_steps=n_steps,
+                                      horizon=horizon)
+        self.tf_last = math.nan
+        self.t_last = math.nan
+        self.failures = 0
+
+    def solve(self, time: float, xi: np.ndarray, hx: float, hy: float, tx: float,
+              ty: float) -> tuple[float, str]:
+        """One re-solve from a flight state (the arrays form of :meth:`step`)."""
+        from castopt.online.table import optimal_tension
+
+        if math.isfinite(self.tf_last):
+            u0, tf0 = self.u_last, max(1e-3, self.tf_last - (time - self.t_last))
+        else:
+            u0, fl = optimal_tension(xi, np.array([hx, hy]), (tx, ty), self.m, self.g,
+                                     self.y_ground, self.u_max, self.horizon, 4e-3, n_scan=21)
+            tf0 = fl[4] if math.isfinite(fl[4]) else 0.5 * self.horizon
+            u0 = u0 if math.isfinite(u0) else 0.0
+        res = self.nlp.solve(xi, np.array([hx, hy]), np.array([tx, ty]), u0, tf0)
+        if res.success and math.isfinite(res.u):
+            self.tf_last, self.t_last = res.tf, time
+            return min(max(res.u, 0.0), self.u_max), "solved"
+        self.failures += 1
+        return self.u_last, f"solve_failed_hold ({res.return_status})"
+
+    def step(self, time: float, state: np.ndarray,
+             measurement: TargetMeasurement | None) -> SteeringCommand:
+        """The re-solved tension for the latest measurement (held until the next one)."""
+        if self._new(measurement):
+            self.last_stamp = measurement.stamp
+            if not self._hold(time, measurement, state):
+                t0 = _time.perf_counter()
+                xi, hx, hy = self._flight_state(state)
+                tx, ty = measurement.position
+                u, self.status = self.solve(time, xi, hx, hy, tx, ty)
+                self.u_last = u
+                self.history.append(StepRecord(time, (tx, ty), u, self.status,
+                                               _time.perf_counter() - t0))
+        return SteeringCommand(self.u_last, False, math.inf)
+
+
+def make_controller(name: str, P: np.ndarray, dt: float, values: dict[str, Any],
+                    table: NominalTable | None = None, **options: Any) -> Any:
+    """A controller by CLI name (``impulse``, ``variational``, ``resolve``)."""
+    from castopt.errors import ParameterError
+
+    u_max = float(values["steering"]["u_max"])
+    if name == "impulse":
+        return ImpulseController(P, dt, u_max)
+    if name == "variational":
+        if table is None:
+            from castopt.online.table import default_table
+
+            table = default_table(values, cache=default_cache_path())
+        return VariationalController(P, table, u_max, **options)
+    if name == "resolve":
+        return ResolveController(P, u_max, **options)
+    raise ParameterError("--controller", f"unknown controller {name!r}; expected impulse, "
+                         "variational or resolve")
+
+
+def default_cache_path() -> Any:
+    """Where the default nominal table is cached (``$CASTOPT_CACHE`` or ``~/.cache/castopt``)."""
+    import os
+    from pathlib import Path
+
+    root = Path(os.environ.get("CASTOPT_CACHE", Path.home() / ".cache" / "castopt"))
+    return root / "planar_nominal_table.npz"
