@@ -2,9 +2,10 @@
 
 Axes (fixed, right-handed, the paper defines none): ``z`` is the vertical rotation axis of the
 platform, **pointing up**; gravity is ``-g e_z`` (the paper's ``m(z'' - g)`` reads gravity along
-``+z``, i.e. ``z`` down, ERRATA D3). The platform is a vertical equilateral triangle of side ``2b``
-whose centroid is on the axis at the origin; at angle ``alpha`` its in-plane horizontal direction
-is ``e(alpha) = (cos alpha, sin alpha, 0)`` and its normal ``n(alpha) = (-sin alpha, cos alpha, 0)``.
+``+z``, i.e. ``z`` down, ERRATA D3). The platform is a vertical equilateral triangle of side
+``2b`` whose centroid is on the axis at the origin; at angle ``alpha`` its in-plane horizontal
+direction is ``e(alpha) = (cos alpha, sin alpha, 0)`` and its normal
+``n(alpha) = (-sin alpha, cos alpha, 0)``.
 The attachment points (ERRATA D2: the printed ones do not form an equilateral triangle) are
 
     a1 = -b e - (b sqrt3/3) e_z,   a2 = +b e - (b sqrt3/3) e_z,   a3 = +(2 b sqrt3/3) e_z,
@@ -17,8 +18,8 @@ the cable force ``-Gamma u`` (``u_i in [0, u_max]``) pulls towards the attachmen
 
 The end-effector is thrown from ``p0 = r n(alpha0)`` (the printed ``(-r S, r C, 0)``) while the
 platform turns at ``alpha' = omega0`` about ``+z``; the throw velocity is therefore
-``omega0 e_z x p0 = -r omega0 e(alpha0)`` (ERRATA D4: the printed one has the wrong sign). During the
-flight the platform stays at ``alpha0``.
+``omega0 e_z x p0 = -r omega0 e(alpha0)`` (ERRATA D4: the printed one has the wrong sign).
+During the flight the platform stays at ``alpha0``.
 
 All attachment points and the gravity vector lie in the platform's plane, so the normal coordinate
 ``s = p . n`` obeys ``s'' = -s sum_i u_i/|p - a_i|``: the cables only pull towards the plane (the
@@ -157,8 +158,8 @@ def check_target(target: np.ndarray, geom: DavideGeometry, alpha0: float | None 
     if alpha0 is not None:
         for i, a in enumerate(attachment_points(alpha0, geom.b)):
             if np.linalg.norm(t - a) <= tol * scale:
-                raise ParameterError("target", f"at cable attachment point a{i + 1} = {a.tolist()}: "
-                                               "Gamma is undefined there")
+                raise ParameterError("target", f"at cable attachment point a{i + 1} = "
+                                               f"{a.tolist()}: Gamma is undefined there")
         s = normal_coordinate(t, alpha0)
         if abs(s) <= tol * scale:
             raise ParameterError("target", "lies in the platform plane at this throw angle: the "

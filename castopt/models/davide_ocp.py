@@ -473,6 +473,30 @@ class DavideMinTime:
         assert best is not None
         return self._finish(target, best, None, sw, candidates)
 
+    def continue_from(self, target: np.ndarray, previous: DavideResult,
+                      rotate_by: float = 0.0) -> DavideResult:
+        """Optimum for a neighbouring target, warm-started from ``previous`` (angle free).
+
+        ``rotate_by`` shifts the previous throwing angle (e.g. by the change of bearing, along
+        which the optimum moves rigidly by the radial symmetry). The result is checked like
+        :meth:`optimise`'s; a failure is returned with its status, never replaced.
+        """
+        target = check_target(target, self.geom)
+        prev = previous.grid
+        if prev is None or not prev.success:
+            return self.optimise(target)
+        start = prev
+        if rotate_by:
+            start = self.solve_fixed(target, prev.statics["alpha0"] + rotate_by, warm=prev)
+            if not start.success:
+                return self.optimise(target)
+        sol = self.nlp.solve({"target": target}, warm_start=start, raise_on_failure=False)
+        if not sol.success:
+            sol = self.solve_free(target, start)
+        if not sol.success:
+            return self.optimise(target)
+        return self._finish(target, sol, None, None, [])
+
 
 def solve_or_raise(result: DavideResult) -> DavideResult:
     """Raise :class:`SolveError` unless ``result`` succeeded."""
@@ -492,7 +516,8 @@ SCHEMA = Schema(
                        doc="radius of the end-effector's circle at the throw"),
             "omega0": Field("float", 2 * math.pi, unit="rad/s",
                             doc="platform rate at the throw (counter-clockwise about +z)"),
-            "m": Field("float", 1.0, lower=0.0, lower_open=True, unit="kg", doc="end-effector mass"),
+            "m": Field("float", 1.0, lower=0.0, lower_open=True, unit="kg",
+                       doc="end-effector mass"),
             "g": Field("float", 0.0, lower=0.0, upper=100.0, unit="m/s^2",
                        doc="gravity along -z (0 or 9.81)"),
             "u_max": Field("float", 10.0, lower=0.0, lower_open=True, unit="N",

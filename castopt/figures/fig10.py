@@ -1,0 +1,87 @@
+"""Fig. 10: optimal tf at the optimal throwing angle over a grid of targets, and the radial-symmetry
+check (same distance, several bearings: spread of the optimal tf).
+
+The grid is swept row by row, each target warm-started from its neighbour with alpha0 free
+(:meth:`DavideMinTime.continue_from`); targets in a disc around the axis (inside the platform) are
+left out. The symmetry check runs the full global optimisation at every bearing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from castopt.models.davide_ocp import DavideMinTime, DavideResult
+from castopt.problems import load_problem_file
+
+
+def radial_spread(solver: DavideMinTime, distance: float, height: float, bearings: int,
+                  full: bool = True) -> dict[str, object]:
+    """Optimal tf at ``bearings`` bearings of one distance; relative spread (max-min)/mean."""
+    tfs, alphas, stats = [], [], []
+    for k in range(bearings):
+        beta = 2 * math.pi * k / bearings + 0.1
+        target = np.array([distance * math.cos(beta), distance * math.sin(beta), height])
+        res = solver.optimise(target)
+        tfs.append(res.tf)
+        alphas.append(res.alpha0_relative)
+        stats.append(res.status.value)
+    arr = np.array(tfs)
+    ok = all(s == "success" for s in stats)
+    return {"distance": distance, "tf": tfs, "alpha0_relative": alphas, "status": stats,
+            "relative_spread": float((arr.max() - arr.min()) / arr.mean()) if ok else None}
+
+
+def make(overrides: dict[str, str] | None = None, quick: bool = False):
+    """Heat map of optimal tf over the target grid plus tf(distance) by bearing."""
+    import matplotlib.pyplot as plt
+
+    pf = load_problem_file("davide_3d", overrides)
+    solver = DavideMinTime.from_file(pf)
+    tg = pf.values["targets"]
+    n = 4 if quick else tg["grid_points"]
+    ext = tg["grid_extent"]
+    xs = np.linspace(-ext, ext, n)
+    tf = np.full((n, n), np.nan)
+    prev: DavideResult | None = None
+    prev_beta = 0.0
+    for i, y in enumerate(xs):
+        cols = range(n) if i % 2 == 0 else range(n - 1, -1, -1)  # serpentine: neighbours
+        for j in cols:
+            target = np.array([xs[j], y, tg["height"]])
+            if math.hypot(xs[j], y) < 0.5:
+                continue
+            beta = math.atan2(y, xs[j])
+            res = (solver.optimise(target) if prev is None or not prev.success
+                   else solver.continue_from(target, prev, rotate_by=beta - prev_beta))
+            if res.success:
+                tf[i, j] = res.tf
+                prev, prev_beta = res, beta
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    im = ax.pcolormesh(xs, xs, tf, shading="nearest", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="optimal tf [s]")
+    ax.set_aspect("equal")
+    ax.set_xlabel("target x [m]")
+    ax.set_ylabel("target y [m]")
+    ax.set_title(f"optimal tf at optimal α0 (z = {tg['height']:g} m)")
+    r = np.hypot(*np.meshgrid(xs, xs))
+    bx.plot(r.ravel(), tf.ravel(), "o", ms=4, label="grid targets")
+    dists = tg["distances"][:1] if quick else tg["distances"]
+    bearings = 2 if quick else tg["bearings"]
+    checks = [radial_spread(solver, d, tg["height"], bearings) for d in dists]
+    for c in checks:
+        bx.plot([c["distance"]] * len(c["tf"]), c["tf"], "kx", ms=8)
+    bx.plot([], [], "kx", label=f"{bearings} bearings per distance")
+    spread = [c["relative_spread"] for c in checks]
+    bx.set_xlabel("target distance [m]")
+    bx.set_ylabel("optimal tf [s]")
+    bx.set_title("radial symmetry: spread " + ", ".join(
+        "n/a" if s is None else f"{s:.1e}" for s in spread))
+    bx.legend(fontsize=8)
+    fig.suptitle(f"DAVIDE (g = {solver.geom.g:g} m/s²){' [quick]' if quick else ''}")
+    fig.tight_layout()
+    fig.castopt_facts = {"grid": xs.tolist(), "tf": [[None if not np.isfinite(v) else float(v)
+                                                       for v in row] for row in tf],
+                         "radial_symmetry": checks}
+    return fig

@@ -1,0 +1,54 @@
+"""Fig. 9: optimal tf versus the throwing angle alpha0 for several target distances (DAVIDE).
+
+Each curve is a sweep of fixed angles (relative to the target bearing) through one built NLP,
+seeded from simulated flights and continued between neighbouring angles; the marked point is the
+global optimum (local solve with alpha0 free from the best sweep points, then refinement).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from castopt.models.davide_ocp import DavideMinTime
+from castopt.problems import load_problem_file
+
+
+def make(overrides: dict[str, str] | None = None, quick: bool = False):
+    """Optimal tf(alpha0) for the distances of ``targets.distances`` (g from the file)."""
+    import matplotlib.pyplot as plt
+
+    pf = load_problem_file("davide_3d", overrides)
+    solver = DavideMinTime.from_file(pf)
+    tg = pf.values["targets"]
+    n = 8 if quick else 48
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    facts: dict[str, object] = {"g": solver.geom.g, "sweep_points": n, "distances": {}}
+    for d in tg["distances"]:
+        target = np.array([d, 0.0, tg["height"]])
+        sw = solver.sweep(target, n=n, continuation=not quick)
+        line, = ax.plot(sw.relative, sw.tf, "o-", ms=3, label=f"d = {d:g} m")
+        entry: dict[str, object] = {"alpha0_relative": sw.relative.tolist(),
+                                    "tf": [None if not np.isfinite(t) else float(t) for t in sw.tf],
+                                    "status": [s.value for s in sw.status]}
+        if not quick:
+            res = solver.optimise(target, sweep=sw)
+            entry.update(optimum_status=res.status.value, tf_opt=res.tf,
+                         alpha0_opt=res.alpha0_relative, defect=res.defect)
+            if res.success:
+                ax.plot([res.alpha0_relative], [res.tf], "*", ms=12, color=line.get_color())
+        facts["distances"][str(d)] = entry
+    for a in (0.0, math.pi, 2 * math.pi):
+        ax.axvline(a, color="0.6", lw=0.8, ls=":")
+    ax.axvline(3 * math.pi / 4, color="k", lw=0.8, ls="--", label="paper: 3π/4")
+    ax.set_xlabel("throwing angle α0 − target bearing [rad]  (dotted: target in the platform "
+                  "plane, infeasible)")
+    ax.set_ylabel("optimal tf [s]")
+    ax.set_xlim(0, 2 * math.pi)
+    ax.set_title(f"DAVIDE: optimal tf vs throwing angle (g = {solver.geom.g:g} m/s², "
+                 f"u ∈ [0, {solver.geom.u_max:g}] N){' [quick]' if quick else ''}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.castopt_facts = facts
+    return fig
