@@ -42,7 +42,16 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
                         help="how the target moves (default: static)")
     planar.add_argument("--problem", default="planar_manipulator",
                         help="problem file (name under problems/ or path)")
-    planar.add_argument("--out", default=None, help="write cast.npz, fig15.png, fig16.png here")
+    planar.add_argument("--out", default=None, help="write cast.npz, fig15.png, fig16.png here "
+                        "(closed loop: closed_loop.npz, fig17.png, fig18.png)")
+    planar.add_argument("--speed", type=float, default=0.5,
+                        help="target speed [m/s] of constant_velocity (<= 0.5)")
+    planar.add_argument("--noise", type=float, default=0.004, help="camera noise sigma [m]")
+    planar.add_argument("--delay", type=float, default=0.02, help="camera delay [s]")
+    planar.add_argument("--vision", action="store_true",
+                        help="measure the target with the vision tracker on rendered frames")
+    planar.add_argument("--catch-radius", type=float, default=None,
+                        help="catch radius [m] (default steering.catch_radius)")
     planar.set_defaults(func=run_planar)
 
 
@@ -63,6 +72,10 @@ def run_planar(args: argparse.Namespace) -> dict[str, Any]:
     from castopt.models.planar_manipulator import PlanarManipulatorParams
 
     P = PlanarManipulatorParams.from_mapping(pf.values["model"]).as_array()
+    if args.controller != "impulse" or args.target_motion != "static" or args.vision:
+        from castopt.sim.closed_loop import run_command
+
+        return run_command(args, pf, overrides, P)
     steering = STEERING_LAWS[args.controller](P, pf.values["sim"]["dt"], pf.values)
     source = TARGET_MOTIONS[args.target_motion](pf.values)
     result = simulate_cast(pf.values, steering=steering, target_source=source)

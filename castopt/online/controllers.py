@@ -280,15 +280,14 @@ class ResolveController(_Base):
 
     def __init__(self, P: np.ndarray, u_max: float = 10.0, y_ground: float = 0.0,
                  n_steps: int = 60, horizon: float = 2.0) -> None:
-        from castopt.online.resolve import ConstantTensionNLP
+        from castopt.online.resolve import shared_nlp
 
         super().__init__(P, u_max)
         self.m = float(self.P[pm.M3])
         self.g = float(self.P[pm.GRAV])
         self.y_ground = float(y_ground)
         self.horizon = float(horizon)
-        self.nlp = ConstantTensionNLP(self.m, self.g, y_ground, self.u_max, n_steps=n_steps,
-                                      horizon=horizon)
+        self.nlp = shared_nlp(self.m, self.g, self.y_ground, self.u_max, n_steps, self.horizon)
         self.tf_last = math.nan
         self.t_last = math.nan
         self.failures = 0

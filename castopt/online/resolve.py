@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -93,3 +94,10 @@ class ConstantTensionNLP:
         end = np.asarray(self._end(w, p)).reshape(-1)
         return ResolveResult(float(w[0]), float(w[1]), end[0:2], str(st["return_status"]),
                              int(st["iter_count"]), bool(st["success"]))
+
+
+@lru_cache(maxsize=8)
+def shared_nlp(m: float, g: float, y_ground: float, u_max: float, n_steps: int = 60,
+               horizon: float = 3.0) -> ConstantTensionNLP:
+    """One :class:`ConstantTensionNLP` per process and setting (built once, re-solved)."""
+    return ConstantTensionNLP(m, g, y_ground, u_max, n_steps=n_steps, horizon=horizon)

@@ -181,7 +181,10 @@ class Camera:
         return (self._frame_index(time) + 1) * self.period + self.delay
 
     def measure(self, time: float) -> ctl.TargetMeasurement:
-        """The latest available measurement at ``time``."""
+        """The latest available measurement at ``time`` (the first call starts the motion when
+        nobody did: the simulator asks first at the throw)."""
+        if not math.isfinite(self.motion.t0):
+            self.motion.begin(time)
         k = self._frame_index(time)
         if k in self._cache:
             return self._cache[k]
@@ -199,6 +202,22 @@ class Camera:
         m = ctl.TargetMeasurement((float(pos[0]), float(pos[1])), stamp)
         self._cache = {k: m}
         return m
+
+
+_WARM = [False]
+
+
+def warm_up() -> None:
+    """Load every kernel of the loop once per process (kept out of the real-time factor)."""
+    if _WARM[0]:
+        return
+    pc.warm_up()
+    from castopt.core import online as ok
+
+    out, work = np.empty(9), np.empty((9, ok.NL))
+    ok.flight_u(np.array([1.0, 1.0, 1.0, 0.0]), 0.1, 0.0, 1.5, 2.0, 0.0, 0.084, 9.81, 0.0, 0.1,
+                0.01, out, work)
+    _WARM[0] = True
 
 
 @dataclass
@@ -260,7 +279,11 @@ class ClosedLoop:
             raise ParameterError("catch_radius", f"must be > 0 m, got {self.catch_radius}")
 
     def run(self, start: dict[str, Any] | None = None) -> ClosedLoopResult:
-        """Simulate; ``start`` may be a precomputed :func:`startup` (the same throw reused)."""
+        """Simulate; ``start`` may be a precomputed :func:`startup` (the same throw reused).
+
+        Kernel loading (numba cache) is done first and kept out of the wall time.
+        """
+        warm_up()
         wall0 = _time.perf_counter()
         cpu0 = _time.process_time()
         v = self.values
@@ -372,3 +395,52 @@ class ClosedLoop:
                "startup_t": st["log_t"][:n0].copy(), "startup_x": st["log_x"][:n0].copy(),
                "startup_u": st["log_u"][:n0].copy()}
         return ClosedLoopResult(summary, log, list(getattr(self.controller, "history", [])))
+
+
+def make_camera_factory(kind: str) -> Any:
+    """A :data:`castopt.sim.planar_control.TARGET_MOTIONS` factory for motion ``kind``."""
+
+    def factory(values: dict[str, Any]) -> Camera:
+        task = values["task"]
+        motion = TargetMotion((task["target_x"], task["target_y"]), kind)
+        return Camera(motion, task["vision_period"])
+
+    return factory
+
+
+def run_command(args: Any, pf: Any, overrides: dict[str, str], P: np.ndarray) -> dict[str, Any]:
+    """``castopt simulate planar`` with an online controller or a moving target."""
+    import shlex
+    import sys
+    from pathlib import Path
+
+    from castopt.online.controllers import make_controller
+
+    v = pf.values
+    task = v["task"]
+    motion = TargetMotion((task["target_x"], task["target_y"]), args.target_motion,
+                          speed=args.speed)
+    cam = Camera(motion, task["vision_period"], args.delay, args.noise, vision=args.vision)
+    ctrl = make_controller(args.controller, P, float(v["sim"]["dt"]), v)
+    res = ClosedLoop(v, ctrl, motion, cam, catch_radius=args.catch_radius).run()
+    summary = dict(res.summary)
+    summary["problem_digest"] = pf.digest()
+    summary["decisions_list"] = [{"t": d.time, "target": list(d.target), "tension": d.tension,
+                                  "status": d.status} for d in res.decisions]
+    if args.out:
+        out = Path(args.out)
+        summary["command"] = " ".join(shlex.quote(a) for a in ["castopt", *sys.argv[1:]])
+        res.summary = summary
+        written = {"log": str(res.save(out / "closed_loop.npz"))}
+        from castopt.figures import fig17, fig18
+        from castopt.figures.save import save_figure
+
+        for name, fig in (("fig17", fig17.draw({args.controller: res})),
+                          ("fig18", fig18.draw(res, f"({args.controller})"))):
+            written[name] = str(save_figure(fig, out / f"{name}.png", name=name,
+                                            overrides=overrides))
+        summary["written"] = written
+    keys = ("miss", "caught", "controller", "motion", "t_throw", "t_end", "flight_time",
+            "tension_total_variation", "slack_events", "real_time_factor")
+    head = {k: summary[k] for k in keys if k in summary}
+    return {**head, **{k: val for k, val in summary.items() if k not in head}}

@@ -286,6 +286,19 @@ def make_braking_time_controller(P: np.ndarray, dt: float, values: dict) -> Brak
 STEERING_LAWS = {"impulse": make_braking_time_controller}
 
 
+def _online_law(name: str):  # noqa: ANN202 - registry factory
+    def factory(P: np.ndarray, dt: float, values: dict):  # noqa: ANN202
+        from castopt.online.controllers import make_controller
+
+        return make_controller(name, P, dt, values)
+
+    return factory
+
+
+STEERING_LAWS.update({"variational": _online_law("variational"),
+                      "resolve": _online_law("resolve")})
+
+
 def make_static_target(values: dict) -> StaticTarget:
     """Factory of the static target of ``[task]``."""
     task = values["task"]
@@ -295,3 +308,15 @@ def make_static_target(values: dict) -> StaticTarget:
 #: Target motions by CLI name: ``factory(problem_values) -> object with measure(t)`` and
 #: ``true_position(t)``. Later motions register here.
 TARGET_MOTIONS = {"static": make_static_target}
+
+
+def _moving_target(kind: str):  # noqa: ANN202 - registry factory
+    def factory(values: dict):  # noqa: ANN202
+        from castopt.sim.closed_loop import make_camera_factory
+
+        return make_camera_factory(kind)(values)
+
+    return factory
+
+
+TARGET_MOTIONS.update({k: _moving_target(k) for k in ("constant_velocity", "random_walk", "step")})

@@ -1,0 +1,66 @@
+"""``castopt montecarlo --trials N``: the closed-loop Monte-Carlo study of the steering controllers.
+
+Writes ``montecarlo.md`` (table), ``montecarlo.json`` (every trial and the summary) and
+``montecarlo.png`` (miss CDF, success rates with 95 % Wilson intervals) to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from castopt.params import parse_overrides
+
+
+def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """Add ``montecarlo``."""
+    p = sub.add_parser("montecarlo", parents=[common],
+                       help="Monte-Carlo study of the steering controllers in the closed loop")
+    p.add_argument("--trials", type=int, default=100, help="number of scenarios")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the scenarios")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--controllers", default="impulse,variational,resolve",
+                   help="comma-separated controllers")
+    p.add_argument("--out", default=None, help="write montecarlo.md/.json/.png here")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the study and return its summary."""
+    from castopt.errors import ParameterError
+    from castopt.sim.montecarlo import CONTROLLERS, markdown_table, run_montecarlo
+
+    if args.trials < 1:
+        raise ParameterError("--trials", f"must be >= 1, got {args.trials}")
+    ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    bad = [c for c in ctrls if c not in CONTROLLERS]
+    if bad or not ctrls:
+        raise ParameterError("--controllers", f"unknown {bad}; expected some of {CONTROLLERS}")
+    overrides = parse_overrides(args.set)
+    res = run_montecarlo(args.trials, args.seed, args.workers, ctrls, overrides,
+                         progress=not args.no_progress)
+    command = " ".join(shlex.quote(a) for a in ["castopt", *sys.argv[1:]])
+    table = markdown_table(res)
+    out = {"trials": res["trials"], "seed": res["seed"], "workers": res["workers"],
+           "wall_time_s": res["wall_time"], "command": command, "summary": res["summary"]}
+    if args.out:
+        d = Path(args.out)
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "montecarlo.md").write_text(
+            f"Command: `{command}`\n\n{res['trials']} trials, {res['workers']} workers, "
+            f"{res['wall_time']:.1f} s\n\n{table}\n")
+        (d / "montecarlo.json").write_text(json.dumps({**out, "rows": res["rows"]}, indent=1,
+                                                      default=str))
+        from castopt.sim.montecarlo import figure
+
+        fig = figure(res)
+        fig.savefig(d / "montecarlo.png", dpi=110)
+        out["written"] = [str(d / n) for n in ("montecarlo.md", "montecarlo.json",
+                                               "montecarlo.png")]
+    out["table"] = table
+    return out

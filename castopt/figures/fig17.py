@@ -1,0 +1,44 @@
+"""Fig. 17: end-effector trajectory under the continuous (variational) control, with the impulse
+and re-solve controllers of the same Sec. IV-C experiment for comparison."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
+
+
+def draw(results: dict[str, Any]) -> Figure:
+    """Trajectories after the startup, the target's path and its measurements."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    styles = {"variational": "-", "resolve": ":", "impulse": "--"}
+    for name, r in results.items():
+        ee = r.log["ee"]
+        s = r.summary
+        ax.plot(ee[:, 0], ee[:, 1], styles.get(name, "-"),
+                label=f"{name}: miss {100 * s['miss']:.1f} cm")
+    r0 = next(iter(results.values()))
+    tt = r0.log["target_true"]
+    ax.plot(tt[:, 0], tt[:, 1] + 0.01, "k-", lw=4, alpha=0.3, label="target path")
+    m = r0.log["target_measured"]
+    ax.plot(m[:, 0], m[:, 1], "b.", ms=3, label="measurements")
+    H = r0.log["H"][0]
+    ax.plot(*H, "ko", ms=4)
+    ax.annotate("H", H)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=8)
+    ax.set_title("Steering phase, target moving towards the base")
+    fig.castopt_facts = {n: {"miss_m": r.summary["miss"], "caught": r.summary["caught"]}
+                         for n, r in results.items()}
+    return fig
+
+
+def make(overrides: dict[str, str] | None = None, quick: bool = False) -> Figure:
+    """Run the Sec. IV-C experiment (:func:`castopt.sim.experiment.sec4c_experiment`)."""
+    from castopt.sim.experiment import sec4c_experiment
+
+    ctrls = ("impulse", "variational") if quick else ("impulse", "variational", "resolve")
+    return draw(sec4c_experiment(overrides, controllers=ctrls))
