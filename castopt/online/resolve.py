@@ -52,7 +52,8 @@ class ConstantTensionNLP:
 
     def __init__(self, m: float, g: float, y_ground: float, u_max: float, n_steps: int = 60,
                  horizon: float = 3.0, tf_min: float = 1e-3, tol: float = 1e-12,
-                 max_iter: int = 100) -> None:
+                 max_iter: int = 100, hessian: str = "exact",
+                 mu_init: float = 1e-5, ground_constraint: bool = False) -> None:
         self.m, self.g, self.y_ground, self.u_max = m, g, y_ground, u_max
         self.horizon, self.tf_min = horizon, tf_min
         w = ca.SX.sym("w", 2)
@@ -75,10 +76,16 @@ class ConstantTensionNLP:
             x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         e = x[0:2] - tgt
         self._end = ca.Function("end", [w, p], [x])
-        nlp = {"x": w, "p": p, "f": ca.dot(e, e), "g": x[1] - y_ground}
+        self.ground_constraint = ground_constraint
+        nlp = {"x": w, "p": p, "f": ca.dot(e, e)}
+        if ground_constraint:
+            nlp["g"] = x[1] - y_ground
         self.solver = ca.nlpsol("resolve", "ipopt", nlp, {
             "ipopt.tol": tol, "ipopt.max_iter": max_iter, "ipopt.print_level": 0,
-            "ipopt.sb": "yes", "print_time": False, "ipopt.acceptable_iter": 0})
+            "ipopt.sb": "yes", "print_time": False, "ipopt.acceptable_iter": 0,
+            "ipopt.hessian_approximation": hessian, "ipopt.mu_init": mu_init,
+            "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+            "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_strategy": "monotone"})
         self.lbx = [0.0, tf_min]
         self.ubx = [u_max, horizon]
 
@@ -88,7 +95,8 @@ class ConstantTensionNLP:
         p = np.concatenate([np.asarray(xi, float), np.asarray(H, float),
                             np.asarray(target, float)])
         w0 = [min(max(u0, 0.0), self.u_max), min(max(tf0, self.tf_min), self.horizon)]
-        sol = self.solver(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=math.inf)
+        kw = {"lbg": 0.0, "ubg": math.inf} if self.ground_constraint else {}
+        sol = self.solver(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, **kw)
         st = self.solver.stats()
         w = np.asarray(sol["x"]).reshape(-1)
         end = np.asarray(self._end(w, p)).reshape(-1)

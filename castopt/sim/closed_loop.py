@@ -362,7 +362,7 @@ class ClosedLoop:
             miss = float(np.hypot(*(ee[-1, :2] - true[-1])))
         # slack tether: braked with a negative constraint force, or a commanded pull while the
         # tether reels in (q3d < 0) -- events counted as entries into such a state
-        slack = (brake == 1) & (f3 < 0.0) | (brake == 0) & (f3 > 1e-9) & (log_x[:n, 5] < 0.0)
+        slack = (brake == 1) & (f3 < 0.0) | (brake == 0) & (f3 > 1e-9) & (log_x[:n, 5] < -0.01)
         slack_events = int(np.sum(slack[1:] & ~slack[:-1]) + (slack[0] if n else 0))
         applied = np.where(brake == 1, np.nan, f3)
         tv = float(np.nansum(np.abs(np.diff(applied[np.isfinite(applied)])))) if n > 1 else 0.0
