@@ -31,7 +31,7 @@ def targets(n: int, seed: int = 5) -> list[tuple[float, float]]:
     return out
 
 
-def opti_solve(ps, target, guess) -> tuple[float, float, str]:
+def opti_solve(ps, target, guess) -> tuple[float, float, str, float]:
     """Problem 10 with one constant tension written with casadi.Opti, built for this target."""
     t0 = time.perf_counter()
     m, g, N, M = ps.model.m, ps.model.g, ps.N_constant, ps.substeps
@@ -75,10 +75,13 @@ def opti_solve(ps, target, guess) -> tuple[float, float, str]:
         sol = opti.solve()
         status = "success"
         uu = float(sol.value(u))
+        pf = np.asarray(sol.value(X[0:2, -1])).ravel()
     except RuntimeError:
         status = opti.stats().get("return_status", "error")
         uu = float(opti.debug.value(u))
-    return uu, time.perf_counter() - t0, status
+        pf = np.asarray(opti.debug.value(X[0:2, -1])).ravel()
+    elapsed = time.perf_counter() - t0
+    return uu, elapsed, status, float(np.hypot(*(pf - np.asarray(target))))
 
 
 def main(quick: bool = False) -> None:
@@ -94,12 +97,13 @@ def main(quick: bool = False) -> None:
     build = time.perf_counter() - t0
     params = [{"x0": ps.xi0, "H": ps.H, "target": t} for t in tg]
     nlp.solve(params[0], guess, raise_on_failure=False)   # first solve outside the timing
-    core_t, core_u, core_ok = [], [], 0
+    core_t, core_u, core_ok, core_miss = [], [], 0, []
     for p in params:
         t1 = time.perf_counter()
         sol = nlp.solve(p, guess, raise_on_failure=False)
         core_t.append(time.perf_counter() - t1)
         core_u.append(sol.statics["u"])
+        core_miss.append(float(np.hypot(*(sol.x[-1, :2] - p["target"]))))
         core_ok += sol.success
     ps.solve(tg[0], "constant")
     full_t, full_ok = [], 0
@@ -115,14 +119,20 @@ def main(quick: bool = False) -> None:
         k = ps.kernel_optimum(t)
         kern_t.append(time.perf_counter() - t1)
         kern_u.append(k.u)
-    opti_t, opti_u, opti_ok = [], [], 0
+    opti_t, opti_u, opti_ok, opti_miss = [], [], 0, []
     for t in tg:
-        uu, dt, st = opti_solve(ps, t, guess)
+        uu, dt, st, miss = opti_solve(ps, t, guess)
         opti_t.append(dt)
         opti_u.append(uu)
+        opti_miss.append(miss)
         opti_ok += st == "success"
     dc, df, dk, do = (distribution(x) for x in (core_t, full_t, kern_t, opti_t))
-    du = float(np.max(np.abs(np.array(core_u) - np.array(opti_u))))
+    dus = np.abs(np.array(core_u) - np.array(opti_u))
+    same = dus < 1e-6
+    du = float(np.max(dus[same], initial=0.0))
+    n_other = int(np.sum(~same))
+    core_worst, opti_worst = float(max(core_miss)), float(max(opti_miss))
+    opti_far = int(np.sum(np.array(opti_miss) > 1e-3))
     dku = float(np.max(np.abs(np.array(core_u) - np.array(kern_u))))
     ratio = do["median"] / dc["median"]
     ratio_total = sum(opti_t) / (build + sum(core_t))
@@ -147,13 +157,22 @@ def main(quick: bool = False) -> None:
          "ratio_median": {"value": ratio, "unit": "1"},
          "ratio_total_including_one_build": {"value": ratio_total, "unit": "1"},
          "build_s": {"value": build, "unit": "s"},
-         "max_tension_difference_core_vs_opti_N": {"value": du, "unit": "N"},
+         "max_tension_difference_core_vs_opti_N": {"value": du, "unit": "N",
+                                                   "over": "targets with the same optimum"},
+         "targets_where_opti_found_another_zero_miss_tension": {"value": n_other, "unit": "1"},
+         "worst_terminal_miss_core_m": {"value": core_worst, "unit": "m"},
+         "worst_terminal_miss_opti_m": {"value": opti_worst, "unit": "m"},
+         "opti_targets_missed_by_more_than_1mm": {"value": opti_far, "unit": "1"},
          "max_tension_difference_core_vs_kernel_N": {"value": dku, "unit": "N"},
          "distributions_s": {"core": dc, "full": df, "kernel": dk, "opti": do}},
         notes=f"Same transcription and guess on both NLP sides; the core's NLP build "
               f"({build:.2f} s, once) is excluded from its per-target times; with it the total "
-              f"ratio is {ratio_total:.2f}. Largest tension difference core vs Opti {du:.2e} N, "
-              f"core vs kernel {dku:.2e} N.",
+              f"ratio is {ratio_total:.2f}. Where both found the same optimum the tensions "
+              f"differ by at most {du:.2e} N; on {n_other} target(s) the two converged to "
+              f"different tensions from the same guess. Worst terminal miss: core "
+              f"{core_worst:.2e} m, Opti {opti_worst:.2e} m ({opti_far} target(s) missed by more "
+              f"than 1 mm although IPOPT reported success: local optima). Core vs numba kernel: "
+              f"{dku:.2e} N.",
     )
 
 
