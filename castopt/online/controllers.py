@@ -245,6 +245,7 @@ class VariationalController(_Base):
                 if not math.isfinite(self.t_throw):
                     self.start(time, xi, (hx, hy))
                 tx, ty = self._aim(time, measurement)
+                ty = max(ty, self.y_ground)  # a measured target below the ground is on it
                 u, bits = self.solve(time, xi, hx, hy, tx, ty)
                 self.u_last = u
                 self.status = status_words(bits)
@@ -320,6 +321,7 @@ class ResolveController(_Base):
                 t0 = _time.perf_counter()
                 xi, hx, hy = self._flight_state(state)
                 tx, ty = measurement.position
+                ty = max(ty, self.y_ground)  # a measured target below the ground is on it
                 u, self.status = self.solve(time, xi, hx, hy, tx, ty)
                 self.u_last = u
                 self.history.append(StepRecord(time, (tx, ty), u, self.status,

@@ -1,0 +1,141 @@
+"""Online controllers: bounds and finiteness for any input (hypothesis), NaN hold, table domain,
+agreement of the variational step with the CasADi re-solve."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from castopt.core import online as ok
+from castopt.models.planar_manipulator import PlanarManipulatorParams
+from castopt.online.controllers import (
+    ImpulseController,
+    ResolveController,
+    VariationalController,
+)
+from castopt.online.table import build_nominal_table, optimal_tension
+from castopt.sim.planar_control import TargetMeasurement
+
+P = PlanarManipulatorParams().as_array()
+M, G, U_MAX = 0.084, 9.81, 10.0
+XI = np.array([0.4726, 1.0042, 2.7632, 1.8904])
+H = np.array([0.1931, 1.4127])
+
+
+def _small_table():
+    rel = np.array([XI[0] - H[0], XI[1] - H[1], XI[2], XI[3], H[0], H[1]])
+    throws = np.array([rel, rel * [1, 1, 1.01, 1.01, 1, 1]])
+    return build_nominal_table(throws, np.array([2.0, 2.1]), np.linspace(0.0, 0.7, 8),
+                               np.linspace(-0.6, 0.2, 9), M, G, 0.0, U_MAX)
+
+
+TABLE = _small_table()
+
+
+def _controller(**kw):
+    c = VariationalController(P, TABLE, U_MAX, **kw)
+    c.start(0.0, XI, (H[0], H[1]))
+    return c
+
+
+def test_table_entries_are_optimal_constant_tensions_along_their_own_flights():
+    # the stored u at tau > 0 is the optimum from the stored state (reduction argument)
+    valid = np.flatnonzero(TABLE.valid)
+    rng = np.random.default_rng(1)
+    for i in rng.choice(valid, 5, replace=False):
+        row = TABLE.values[i]
+        x0_i, tau_i, dx_i = np.unravel_index(i, tuple(TABLE.sizes))
+        target = (TABLE.axes[0][x0_i] + TABLE.axes[2][dx_i], 0.0)
+        Hn = TABLE.throws[x0_i, 4:6]
+        xi = np.array([row[1] + Hn[0], row[2] + Hn[1], row[3], row[4]])
+        u, _ = optimal_tension(xi, Hn, target, M, G, 0.0, U_MAX, 3.0, 2e-3)
+        assert u == pytest.approx(row[ok.ROW_U], abs=2e-4)
+
+
+def test_variational_step_matches_resolve_on_in_domain_cases():
+    c = _controller()
+    r = ResolveController(P, U_MAX)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        tau = rng.uniform(0.0, 0.4)
+        u_before = rng.uniform(0.15, 0.4)
+        # state after flying tau with another tension (the target moved since)
+        from castopt.core import planar_tether as pt
+
+        xi = XI.copy()
+        nxt = np.empty(4)
+        n = max(1, int(tau / 1e-3))
+        for _ in range(n):
+            pt.rk4_step(xi, u_before, tau / n, H[0], H[1], M, G, nxt)
+            xi[:] = nxt
+        tx = rng.uniform(1.6, 2.0)
+        u_v, bits = c.solve(tau, xi, H[0], H[1], tx, 0.0)
+        assert bits & ok.ST_TABLE and not bits & ok.ST_OUTSIDE
+        r.tf_last = math.nan
+        u_r, status = r.solve(tau, xi, H[0], H[1], tx, 0.0)
+        assert status == "solved"
+        assert u_v == pytest.approx(u_r, abs=1e-4)
+
+
+def test_out_of_domain_query_is_a_bounded_solve_from_the_nearest_entry():
+    c = _controller()
+    u, bits = c.solve(2.5, XI, H[0], H[1], 1.8, 0.0)  # tau far beyond the grid
+    assert bits & ok.ST_OUTSIDE
+    assert 0.0 <= u <= U_MAX
+    from castopt.online.controllers import status_words
+
+    assert "outside_table" in status_words(bits)
+
+
+def test_nan_measurement_holds_the_last_command():
+    c = _controller()
+    x = np.array([0.6, 0.0, 0.495, 4.0, 0.0, 0.0])
+    cmd1 = c.step(0.0, x, TargetMeasurement((1.8, 0.0), 0.0))
+    cmd2 = c.step(0.0625, x, TargetMeasurement((math.nan, 0.0), 0.0625))
+    assert c.status == "measurement_nan_hold"
+    assert cmd2.tension == cmd1.tension
+    assert c.history[-1].status == "measurement_nan_hold"
+
+
+def test_impulse_controller_keeps_its_schedule_on_nan():
+    c = ImpulseController(P, 5e-4)
+    x = np.array([0.6, 0.0, 0.495, 4.0, 0.0, 0.0])
+    c.step(0.0, x, TargetMeasurement((1.8, 0.0), 0.0))
+    tb = c.brake_at
+    assert math.isfinite(tb)
+    c.step(0.0625, x, TargetMeasurement((math.nan, math.nan), 0.0625))
+    assert c.brake_at == tb and c.status == "measurement_nan_hold"
+
+
+finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+coordinate = st.one_of(finite, st.just(math.nan), st.just(math.inf), st.just(-math.inf))
+
+
+@given(q1=st.floats(-3.0, 3.0), q2=st.floats(-3.0, 3.0), q3=st.floats(0.0, 5.0),
+       w=st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(-30, 30)),
+       tx=coordinate, ty=coordinate, t=st.floats(-1.0, 5.0), u_prev=st.floats(0.0, U_MAX))
+def test_tension_always_within_bounds_and_finite(q1, q2, q3, w, tx, ty, t, u_prev):
+    c = _controller(budget_steps=400, outside_budget_steps=400)
+    c.u_last = u_prev
+    x = np.array([q1, q2, q3, *w])
+    cmd = c.step(t, x, TargetMeasurement((tx, ty), t))
+    assert math.isfinite(cmd.tension)
+    assert 0.0 <= cmd.tension <= U_MAX
+    if not (math.isfinite(tx) and math.isfinite(ty)):
+        assert c.status == "measurement_nan_hold" and cmd.tension == u_prev
+
+
+@given(xi=st.tuples(finite, finite, finite, finite), tx=finite, ty=finite,
+       t=st.floats(-10, 10), q=st.tuples(finite, finite, finite))
+def test_kernel_step_within_bounds_for_any_finite_input(xi, tx, ty, t, q):
+    c = _controller(budget_steps=300, outside_budget_steps=300)
+    c.q[:] = q
+    out = np.empty(12)
+    bits = ok.variational_step(
+        TABLE.axes_flat, TABLE.offsets, TABLE.sizes, TABLE.values, TABLE.valid, c.q,
+        np.array(xi, float), H[0], H[1], H[0], H[1], tx, ty, M, G, 0.0, 2.0, 4e-3, U_MAX, 0.3,
+        300, 300, 1e-7, out, c.work, c.row, c.qc, c.wi, c.wf, c.dxi)
+    assert math.isfinite(out[0]) and 0.0 <= out[0] <= U_MAX
+    assert bits > 0

@@ -1,0 +1,105 @@
+"""Online kernels: lean flight vs the 24-state kernel, sensitivities, Gauss-Newton, variation."""
+
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from castopt.core import online as ok
+from castopt.core import planar_tether as pt
+
+XI = np.array([0.4726, 1.0042, 2.7632, 1.8904])
+H = (0.1931, 1.4127)
+M, G = 0.084, 9.81
+
+
+def _flight(u, target=(1.8, 0.0), h=2e-3, xi=XI):
+    out, work = np.empty(9), np.empty((9, ok.NL))
+    code = ok.flight_u(xi, u, H[0], H[1], target[0], target[1], M, G, 0.0, 3.0, h, out, work)
+    return code, out
+
+
+@pytest.mark.parametrize("u", [0.0, 0.2, 0.5, 1.5])
+def test_lean_flight_matches_full_kernel(u):
+    code, out = _flight(u)
+    end, sens = np.empty(4), np.empty((3, 5))
+    code2, tf, rd = pt.flight_endpoint(XI, u, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0, 2e-3, end,
+                                       sens)
+    assert code == code2
+    assert out[4] == pytest.approx(tf, abs=1e-12)
+    np.testing.assert_allclose(out[0:2], end[0:2], atol=1e-12)
+    np.testing.assert_allclose(out[2:4], sens[0:2, 4], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("u", [0.1, 0.3, 0.8])
+def test_tension_sensitivity_matches_central_differences(u):
+    _, out = _flight(u)
+    d = 1e-6
+    _, p = _flight(u + d)
+    _, m = _flight(u - d)
+    np.testing.assert_allclose(out[2:4], (p[0:2] - m[0:2]) / (2 * d), rtol=1e-5, atol=1e-7)
+
+
+def test_free_flight_lands_at_the_ballistic_point():
+    # u = 0: RK4 is exact on a parabola; the landing point is the closed form (ERRATA B1)
+    _, out = _flight(0.0, target=(5.0, 0.0))
+    x, y, vx, vy = XI
+    t = (vy + math.sqrt(vy * vy + 2 * G * y)) / G
+    assert out[0] == pytest.approx(x + vx * t, abs=1e-10)
+    assert out[1] == pytest.approx(0.0, abs=1e-10)
+
+
+def test_gauss_newton_reaches_a_reachable_ground_target_and_respects_bounds():
+    out, work = np.empty(9), np.empty((9, ok.NL))
+    u, it, steps, conv = ok.gauss_newton(XI, 0.0, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0, 2e-3,
+                                         2.0, 100000, 1e-12, out, work)
+    assert conv == 1 and 0.0 < u < 2.0
+    assert math.hypot(out[0] - 1.8, out[1]) < 1e-8
+    # an unreachable (too close) target: the optimum sits on the upper bound
+    u2, *_ = ok.gauss_newton(XI, 0.1, H[0], H[1], 1.0, 0.0, M, G, 0.0, 3.0, 2e-3, 0.3, 100000,
+                             1e-12, out, work)
+    assert u2 == pytest.approx(0.3)
+
+
+def test_invalid_start_reports_failure_not_nan_tension():
+    out, work = np.empty(9), np.empty((9, ok.NL))
+    code = ok.flight_u(np.array([H[0], H[1], 1.0, 0.0]), 0.2, H[0], H[1], 1.8, 0.0, M, G, 0.0,
+                       3.0, 2e-3, out, work)
+    assert code == -1 and np.all(np.isnan(out))
+
+
+def test_variational_correction_is_exact_for_a_linear_terminal_map():
+    rng = np.random.default_rng(0)
+    row = rng.normal(size=ok.ROW_SIZE)
+    row[ok.ROW_U] = 0.5
+    row[ok.ROW_VF:ok.ROW_VF + 2] = 0.0  # no free-time direction
+    dxi = rng.normal(size=4) * 1e-2
+    du_true = 0.03
+    A = row[ok.ROW_A:ok.ROW_A + 8].reshape(2, 4)
+    b = row[ok.ROW_B:ok.ROW_B + 2]
+    target = row[ok.ROW_PF:ok.ROW_PF + 2] + A @ dxi + b * du_true
+    u = ok.variational_correction(row, dxi, target[0], target[1], 10.0)
+    assert u == pytest.approx(0.5 + du_true, rel=1e-12)
+    assert ok.variational_correction(row, dxi, target[0] + 1e3 * b[0], target[1] + 1e3 * b[1],
+                                     1.0) == 1.0
+
+
+def test_kernels_run_without_jit_in_a_subprocess():
+    code = ("import numpy as np\n"
+            "from castopt.core import online as ok\n"
+            "out, work = np.empty(9), np.empty((9, ok.NL))\n"
+            "xi = np.array([0.4726, 1.0042, 2.7632, 1.8904])\n"
+            "u, it, s, c = ok.gauss_newton(xi, 0.2, 0.1931, 1.4127, 1.8, 0.0, 0.084, 9.81, 0.0,"
+            " 3.0, 0.02, 2.0, 100000, 1e-10, out, work)\n"
+            "row = np.zeros(ok.ROW_SIZE); row[ok.ROW_B] = 1.0\n"
+            "v = ok.variational_correction(row, np.zeros(4), 0.1, 0.0, 2.0)\n"
+            "assert c == 1 and abs(out[0] - 1.8) < 1e-6 and abs(v - 0.1) < 1e-12\n"
+            "print('ok')\n")
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "ok" in r.stdout
