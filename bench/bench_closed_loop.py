@@ -1,0 +1,52 @@
+"""Real-time factor of the closed loop (startup, throw, steering) with each controller.
+
+One cast = the startup swing aimed at a 1.8 m ground target, the throw and the flight against a
+target moving towards the base at 0.5 m/s, 62.5 ms camera frames with 20 ms delay and 4 mm noise,
+0.5 ms control. Real-time factor = simulated time / wall time (and / CPU time of the process),
+kernel loading excluded, controller calls included.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from _common import distribution, write_results
+
+from castopt.models.planar_manipulator import PlanarManipulatorParams
+from castopt.online.controllers import default_cache_path, make_controller
+from castopt.online.table import default_table
+from castopt.problems import load_problem_file
+from castopt.sim.closed_loop import Camera, ClosedLoop, TargetMotion, warm_up
+
+
+def main(quick: bool = False) -> None:
+    pf = load_problem_file("planar_manipulator", {})
+    v = pf.values
+    P = PlanarManipulatorParams.from_mapping(v["model"]).as_array()
+    table = default_table(v, cache=default_cache_path())
+    warm_up()
+    reps = 5 if quick else 20
+    rows, figs = [], {}
+    for name in ("impulse", "variational", "resolve"):
+        rtf, rtf_cpu, ctrl_t, sim_t = [], [], [], []
+        for k in range(reps if name != "resolve" else max(3, reps // 4)):
+            m = TargetMotion((1.8, 0.0), "constant_velocity", speed=0.5)
+            cam = Camera(m, 0.0625, 0.02, 0.004, seed=k)
+            c = make_controller(name, P, 5e-4, v, table=table)
+            s = ClosedLoop(v, c, m, cam).run().summary
+            if k == 0:
+                continue  # first run of each controller loads its kernels / builds its NLP
+            rtf.append(s["real_time_factor"])
+            rtf_cpu.append(s["real_time_factor_cpu"])
+            ctrl_t.append(s["controller_time"])
+            sim_t.append(s["simulated_time"])
+        d, dc = distribution(rtf), distribution(rtf_cpu)
+        figs[name] = {"rtf_wall": d, "rtf_cpu": dc, "controller_time_s": distribution(ctrl_t)}
+        rows.append([name, float(np.mean(sim_t)), d["median"], d["p10"], dc["median"],
+                     float(np.median(ctrl_t)) * 1e3])
+    notes = ("Each cast simulates about 5.2 s (4.6 s of startup swing, ~0.7 s of flight). The "
+             "machine is shared with other work; the CPU-time factor is the less load-dependent "
+             "figure.")
+    write_results("closed_loop", "Closed loop: real-time factor including the controller",
+                  ["controller", "simulated s", "RTF wall median", "RTF wall p10",
+                   "RTF CPU median", "controller ms per cast"], rows, figs, notes)
+    print(rows)

@@ -1,0 +1,189 @@
+"""Online step latency of the variational controller vs the CasADi re-solve, and their accuracy.
+
+Cases: ``n`` random in-domain situations of the closed loop's nominal table: a throw ``x0``, a
+flight of ``tau`` seconds under the optimal tension of another target ``x0 + dx1`` (the target
+has moved since), and the new target ``x0 + dx2`` on the ground. For each case the variational
+step (table + correction + Gauss-Newton) and the CasADi/IPOPT re-solve (warm start from the same
+kernel scan as the controller's first solve, 60 RK4 steps) give a tension; both are evaluated on a
+reference flight (24-state kernel, 1 ms RK4) and their terminal misses compared.
+
+Latency: the variational step timed per call from Python (``VariationalController.solve``) and
+per call inside a compiled loop (``clock_gettime`` through ctypes around each call), each over at
+least 10 000 calls after warm-up.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import time
+
+import numpy as np
+from _common import distribution, write_results
+
+from castopt.core import online as ok
+from castopt.core import planar_tether as pt
+from castopt.core.jit import jit
+from castopt.models.planar_manipulator import PlanarManipulatorParams
+from castopt.online.controllers import ResolveController, VariationalController, default_cache_path
+from castopt.online.table import default_table, optimal_tension
+from castopt.problems import load_problem_file
+
+_libc = ctypes.CDLL(None)
+_clock = _libc.clock_gettime
+_clock.argtypes = [ctypes.c_int, ctypes.c_void_p]
+_clock.restype = ctypes.c_int
+
+
+@jit
+def _now(ts: np.ndarray) -> float:
+    _clock(1, ts.ctypes.data)
+    return ts[0] + 1e-9 * ts[1]
+
+
+@jit
+def compiled_loop(axes, offsets, sizes, values, valid, qs, xis, Hs, nHs, targets, m, g,
+                  h, u_max, budget, n_calls, times, us, out, work, row, qc, wi, wf, dxi):
+    ts = np.zeros(2, dtype=np.int64)
+    n = qs.shape[0]
+    for k in range(n_calls):
+        i = k % n
+        t0 = _now(ts)
+        ok.variational_step(axes, offsets, sizes, values, valid, qs[i], xis[i], Hs[i, 0],
+                            Hs[i, 1], nHs[i, 0], nHs[i, 1], targets[i, 0], targets[i, 1], m, g,
+                            0.0, 2.0, h, u_max, 0.3, budget, 3000, 1e-7, out, work, row, qc,
+                            wi, wf, dxi)
+        times[k] = _now(ts) - t0
+        us[k] = out[0]
+
+
+def _cases(table, n, rng):
+    m, g = table.meta["m"], table.meta["g"]
+    x0s = table.axes[0]
+    cases = []
+    nxt = np.empty(4)
+    while len(cases) < n:
+        x0 = rng.uniform(x0s[0], x0s[-1])
+        rel = np.array([np.interp(x0, x0s, table.throws[:, i]) for i in range(6)])
+        H = rel[4:6]
+        xi = np.array([rel[0] + H[0], rel[1] + H[1], rel[2], rel[3]])
+        dx1, dx2 = rng.uniform(-0.5, 0.2, 2)
+        tau = rng.uniform(0.0, 0.45)
+        # the tension flown so far: the optimum for the earlier target x0 + dx1
+        u1, _ = optimal_tension(xi, H, (x0 + dx1, 0.0), m, g, 0.0, 10.0, 3.0, 4e-3, n_scan=21)
+        if not math.isfinite(u1):
+            continue
+        steps = max(1, int(tau / 1e-3))
+        for _ in range(steps):
+            pt.rk4_step(xi, u1, tau / steps, H[0], H[1], m, g, nxt)
+            xi[:] = nxt
+        if xi[1] < 0.3:
+            continue
+        cases.append({"x0": x0, "H": H, "tau": tau, "xi": xi.copy(), "target": (x0 + dx2, 0.0)})
+    return cases
+
+
+def _miss(xi, H, u, target, m, g):
+    end, sens = np.empty(4), np.empty((3, 5))
+    pt.flight_endpoint(xi, u, H[0], H[1], target[0], target[1], m, g, 0.0, 3.0, 1e-3, end, sens)
+    return math.hypot(end[0] - target[0], end[1] - target[1])
+
+
+def main(quick: bool = False) -> None:
+    pf = load_problem_file("planar_manipulator", {})
+    v = pf.values
+    table = default_table(v, cache=default_cache_path())
+    params = PlanarManipulatorParams.from_mapping(v["model"])
+    P = params.as_array()
+    m, g = params.m3, params.g
+    u_max = float(v["steering"]["u_max"])
+    rng = np.random.default_rng(0)
+    n_cases = 200 if quick else 1000
+    cases = _cases(table, n_cases, rng)
+    ctrl = VariationalController(P, table, u_max)
+    ctrl.t_throw = 0.0
+    res = ResolveController(P, u_max)
+    # prepare every case's query arrays once
+    qs = np.empty((n_cases, 3))
+    xis = np.array([c["xi"] for c in cases])
+    Hs = np.array([c["H"] for c in cases])
+    nHs = np.empty((n_cases, 2))
+    targets = np.array([c["target"] for c in cases])
+    for i, c in enumerate(cases):
+        qs[i] = [c["x0"], c["tau"], c["target"][0] - c["x0"]]
+        nHs[i] = c["H"]
+    u_var = np.empty(n_cases)
+    u_res = np.empty(n_cases)
+    t_res = []
+    status_res = []
+    for i, c in enumerate(cases):
+        ctrl.x0_hat, ctrl.H_nom = c["x0"], c["H"]
+        u_var[i], _ = ctrl.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
+        res.tf_last = math.nan
+        t0 = time.perf_counter()
+        u_res[i], st = res.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
+        t_res.append(time.perf_counter() - t0)
+        status_res.append(st)
+    miss_v = np.array([_miss(c["xi"], c["H"], u, c["target"], m, g)
+                       for c, u in zip(cases, u_var, strict=True)])
+    miss_r = np.array([_miss(c["xi"], c["H"], u, c["target"], m, g)
+                       for c, u in zip(cases, u_res, strict=True)])
+    diff = np.abs(miss_v - miss_r)
+    within = float(np.mean(diff <= 1e-3))
+    # latency from Python
+    n_calls = 10000 if quick else 20000
+    for i in range(200):  # warm-up
+        c = cases[i % n_cases]
+        ctrl.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
+    t_py = []
+    for k in range(n_calls):
+        c = cases[k % n_cases]
+        ctrl.x0_hat, ctrl.H_nom = c["x0"], c["H"]
+        t0 = time.perf_counter()
+        ctrl.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
+        t_py.append(time.perf_counter() - t0)
+    # latency inside a compiled loop
+    t = table
+    times = np.empty(n_calls)
+    us = np.empty(n_calls)
+    args = (t.axes_flat, t.offsets, t.sizes, t.values, t.valid, qs, xis, Hs, nHs, targets, m, g,
+            ctrl.h, u_max, ctrl.budget_steps)
+    work = (np.empty(12), np.empty((9, ok.NL)), np.empty(ok.ROW_SIZE), np.empty(3),
+            np.zeros(3, dtype=np.int64), np.zeros(3), np.empty(4))
+    compiled_loop(*args, 100, times, us, *work)
+    compiled_loop(*args, n_calls, times, us, *work)
+    d_py = distribution([1e6 * x for x in t_py])
+    d_c = distribution(list(1e6 * times))
+    d_r = distribution([1e6 * x for x in t_res])
+    d_diff = distribution(list(1e3 * diff))
+    d_mv = distribution(list(1e3 * miss_v))
+    d_mr = distribution(list(1e3 * miss_r))
+    ratio = d_r["median"] / d_py["median"]
+    rows = [
+        ["variational step, from Python", n_calls, d_py["median"], d_py["p99"], d_py["max"],
+         ratio],
+        ["variational step, compiled loop", n_calls, d_c["median"], d_c["p99"], d_c["max"],
+         d_r["median"] / d_c["median"]],
+        ["CasADi/IPOPT re-solve (baseline)", n_cases, d_r["median"], d_r["p99"], d_r["max"], 1.0],
+    ]
+    notes = f"""
+Latency in microseconds after warm-up; ratio = re-solve median / this median (same run).
+
+Accuracy over {n_cases} random in-domain cases (terminal miss of each tension on a 1 ms reference
+flight): |miss_variational - miss_resolve| <= 1 mm on {100 * within:.2f}% of the cases.
+Distribution of |miss difference| [mm]: median {d_diff['median']:.3g}, p99 {d_diff['p99']:.3g},
+max {d_diff['max']:.3g}. Variational miss [mm]: median {d_mv['median']:.3g}, p90 {d_mv['p90']:.3g},
+p99 {d_mv['p99']:.3g}, max {d_mv['max']:.3g}. Re-solve miss [mm]: median {d_mr['median']:.3g},
+p99 {d_mr['p99']:.3g}, max {d_mr['max']:.3g}. Re-solve statuses: {sorted(set(status_res))}.
+Largest tension difference {np.max(np.abs(u_var - u_res)):.3g} N. Refinement budget
+{ctrl.budget_steps} RK4 steps of {ctrl.h * 1e3:g} ms.
+"""
+    write_results("online", "Online step: variational (table + correction + Newton) vs CasADi "
+                  "re-solve", ["way", "calls", "median [us]", "p99 [us]", "max [us]",
+                               "re-solve / this"], rows,
+                  {"python": d_py, "compiled": d_c, "resolve": d_r,
+                   "miss_diff_mm": d_diff, "within_1mm_fraction": within,
+                   "ratio_python": ratio, "miss_variational_mm": d_mv,
+                   "miss_resolve_mm": d_mr}, notes)
+    print(notes)
+    print(rows)
