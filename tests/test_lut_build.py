@@ -91,8 +91,24 @@ def test_sigkill_at_random_moments_then_resume_equals_uninterrupted(tmp_path):
             time.sleep(0.01)
         time.sleep(rng.uniform(0.0, 0.4))
         assert proc.poll() is None, proc.stderr.read().decode()  # still building when killed
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+        if workers == "1":
+            # kill the builder only: its pool worker must notice and exit by itself
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+            gone = False
+            for _ in range(100):
+                try:
+                    os.killpg(proc.pid, 0)
+                except ProcessLookupError:
+                    gone = True
+                    break
+                time.sleep(0.05)
+            if not gone:
+                os.killpg(proc.pid, signal.SIGKILL)
+            assert gone, "pool workers outlived the killed build"
+        else:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
         kills += 1
         # the killed build never reads as complete
         with pytest.raises(TableError):

@@ -122,6 +122,20 @@ class InProcessExecutor(Executor):
             yield run_batch(spec_json, b)
 
 
+def _exit_with_parent(parent_pid: int) -> None:
+    """Pool-worker initializer: exit as soon as the building process is gone (e.g. SIGKILL).
+
+    Without it a killed build leaves its workers solving their current batch for nothing.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.25)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="castopt-lut-parent-watch", daemon=True).start()
+
+
 class ProcessPoolExecutorBackend(Executor):
     """A local pool of ``workers`` processes (spawned; each builds its NLPs once)."""
 
@@ -132,7 +146,8 @@ class ProcessPoolExecutorBackend(Executor):
         self.workers = workers
         self.label = f"process pool ({workers} workers)"
         self.pool = ProcessPoolExecutor(max_workers=workers,
-                                        mp_context=multiprocessing.get_context("spawn"))
+                                        mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_exit_with_parent, initargs=(os.getpid(),))
 
     def run(self, spec_json: str, batch_ids: Sequence[int]) -> Iterator[dict[str, np.ndarray]]:
         from concurrent.futures import as_completed

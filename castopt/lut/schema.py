@@ -167,7 +167,8 @@ def create(
 
     shape = tuple(len(a.values) for a in axes)
     n_points = int(np.prod(shape))
-    f = h5py.File(path, "w", libver="latest")
+    # format bounded to HDF5 1.10 so that the h5dump of common distributions reads it
+    f = h5py.File(path, "w", libver=("earliest", "v110"))
     root = f.attrs
     root["filetype"] = FILETYPE
     root["schema_version"] = SCHEMA_VERSION
