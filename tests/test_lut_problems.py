@@ -1,0 +1,93 @@
+"""Table adapters of planar steering and DAVIDE: the reductions they rely on, small builds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from castopt.lut.build import build_table
+from castopt.lut.problems.davide import DavideTable, rotate_z
+from castopt.lut.problems.planar_steering import grid_point
+from castopt.lut.spec import load_spec
+from castopt.lut.table import LookupTable, QueryStatus
+
+
+def test_davide_throw_state_is_rotation_covariant():
+    # the radial table rests on: xi0(alpha0 + phi) = R_z(phi) xi0(alpha0), Gamma likewise
+    from castopt.models.davide import DavideGeometry, cable_matrix_np, throw_state
+
+    geom = DavideGeometry(b=0.3, r=0.5, omega0=2 * math.pi, m=1.0, g=9.81, u_max=10.0)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        a, phi = rng.uniform(0, 2 * math.pi, 2)
+        np.testing.assert_allclose(throw_state(a + phi, geom),
+                                   rotate_z(throw_state(a, geom), phi), atol=1e-12)
+        p = rng.normal(size=3)
+        c, s = math.cos(phi), math.sin(phi)
+        R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        np.testing.assert_allclose(cable_matrix_np(R @ p, a + phi, 0.3),
+                                   R @ cable_matrix_np(p, a, 0.3), atol=1e-12)
+
+
+def test_davide_query_transform_round_trip():
+    attrs = {"adapter_layout": "radial"}
+    q = np.array([-0.9, 1.2, 0.3])
+    g, phi = DavideTable.to_grid(q, attrs)
+    np.testing.assert_allclose(g, [1.5, 0.3])
+    x = np.zeros((2, 6))
+    x[-1, :3] = [1.5, 0.0, 0.3]
+    out = DavideTable.from_grid({"x": x, "alpha0": np.asarray(1.0)}, phi, attrs)
+    np.testing.assert_allclose(out["x"][-1, :3], q, atol=1e-12)
+    assert float(out["alpha0"]) == pytest.approx(1.0 + math.atan2(1.2, -0.9))
+
+
+@pytest.fixture(scope="module")
+def planar_table(tmp_path_factory):
+    path = tmp_path_factory.mktemp("planar") / "planar.h5"
+    spec = load_spec("planar_steering", {
+        "grid.elapsed.num": "1", "grid.elapsed.start": "0.1", "grid.elapsed.stop": "0.1",
+        "grid.tension_held.num": "1", "grid.tension_held.start": "0.1",
+        "grid.tension_held.stop": "0.1", "grid.target_offset.num": "4",
+        "grid.target_offset.start": "-0.45", "table.batch_size": "4"})
+    build_table(spec, path, workers=0, progress=False)
+    return path
+
+
+def test_planar_table_physics(planar_table):
+    from castopt.models.planar_steering import load
+
+    t = LookupTable.load(planar_table)
+    assert t.valid.all()
+    u = t.data["tension"]
+    # the free-flight landing point is reached with no tension; nearer targets need more
+    assert u[-1] == pytest.approx(0.0, abs=1e-5)
+    assert np.all(np.diff(u) < 0)
+    # every stored state is the one reached after 0.1 s under 0.1 N, and one state per line
+    assert np.ptp(t.data["state"], axis=0).max() == 0.0
+    ps = load()
+    for i in range(t.n_points):
+        ep = ps.endpoint(float(u[i]), t.data["target"][i], state=t.data["state"][i])
+        assert np.hypot(*(ep.point - t.data["target"][i])) < 2e-3  # kernel (RK4, 2 ms) agrees
+        np.testing.assert_allclose(t.data["dpoint_du"][i], ep.dpoint_du)
+    q = grid_point(0.1, 0.1, t.data["state"][0], t.data["target"][0, 0] + 0.01)
+    e = t.query_grid(q)
+    assert e.status is QueryStatus.INTERPOLATED and u[1] < e["tension"] < u[0]
+
+
+@pytest.mark.slow
+def test_davide_radial_table_rotates_onto_the_target(tmp_path):
+    path = tmp_path / "davide.h5"
+    spec = load_spec("davide", {"grid.distance.num": "2", "grid.distance.start": "1.4",
+                                "grid.distance.stop": "1.6", "grid.height.num": "1",
+                                "grid.height.start": "0.0", "grid.height.stop": "0.0",
+                                "table.batch_size": "2"})
+    build_table(spec, path, workers=0, progress=False)
+    t = LookupTable.load(path)
+    assert t.valid.all()
+    np.testing.assert_allclose(t.data["x"][:, -1, :3], [[1.4, 0, 0], [1.6, 0, 0]], atol=1e-6)
+    target = np.array([0.0, -1.4, 0.0])
+    e = t.query(target)
+    np.testing.assert_allclose(e["x"][-1, :3], target, atol=1e-6)
+    assert float(e["tf"]) == pytest.approx(float(t.data["tf"][0]))
