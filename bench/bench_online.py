@@ -51,7 +51,7 @@ def compiled_loop(axes, offsets, sizes, values, valid, qs, xis, Hs, nHs, targets
         t0 = _now(ts)
         ok.variational_step(axes, offsets, sizes, values, valid, qs[i], xis[i], Hs[i, 0],
                             Hs[i, 1], nHs[i, 0], nHs[i, 1], targets[i, 0], targets[i, 1], m, g,
-                            0.0, 2.0, h, u_max, 0.3, budget, 3000, 1e-7, out, work, row, qc,
+                            0.0, 2.0, h, u_max, 0.3, budget, 600, 1e-7, out, work, row, qc,
                             wi, wf, dxi)
         times[k] = _now(ts) - t0
         us[k] = out[0]
@@ -78,6 +78,12 @@ def _cases(table, n, rng):
             pt.rk4_step(xi, u1, tau / steps, H[0], H[1], m, g, nxt)
             xi[:] = nxt
         if xi[1] < 0.3:
+            continue
+        # in the table's domain: every corner of the query's cell is a valid (reaching) entry
+        q = np.array([x0, tau, dx2])
+        if ok.lookup_nominal(table.axes_flat, table.offsets, table.sizes, table.values,
+                             table.valid, q, np.empty(3), np.empty(ok.ROW_SIZE),
+                             np.zeros(3, dtype=np.int64), np.zeros(3)) != 0:
             continue
         cases.append({"x0": x0, "H": H, "tau": tau, "xi": xi.copy(), "target": (x0 + dx2, 0.0)})
     return cases

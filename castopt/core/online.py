@@ -248,7 +248,8 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
 
     Each iteration costs one :func:`flight_u` (plus at most three halvings when a step does not
     decrease ``J``). It stops when ``|du| < tol_u``, at a bound whose gradient points outwards,
-    or when the next flight would exceed ``max_steps`` RK4 steps in total (the time budget).
+    or when the next flight would exceed ``max_steps`` RK4 steps in total (the time budget);
+    then the last Gauss-Newton step is taken without a verifying flight.
 
     Returns
     -------
@@ -266,7 +267,7 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
     per = int(out[8]) + 1
     j = (out[0] - tx) ** 2 + (out[1] - ty) ** 2
     it = 0
-    while spent + per <= max_steps:
+    while True:
         rx, ry = out[0] - tx, out[1] - ty
         bx, by = out[2], out[3]
         bb = bx * bx + by * by
@@ -276,6 +277,12 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
         cand = min(max(u + du, 0.0), u_max)
         if abs(cand - u) < tol_u:
             return u, it, spent, 1
+        if spent + per > max_steps:
+            # no time for another flight: take the Gauss-Newton step unverified (quadratic
+            # convergence near the optimum); out still holds the flight at the previous u
+            if math.isfinite(cand):
+                u = cand
+            return u, it + 1, spent, 0
         u_prev, j_prev = u, j
         accepted = False
         for _ in range(4):
@@ -295,7 +302,6 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
             flight_u(xi, u_prev, hx, hy, tx, ty, m, g, y_ground, horizon, h, out, work)
             spent += int(out[8])
             return u_prev, it, spent, 0 if spent + per > max_steps else 1
-    return u, it, spent, 0
 
 
 @jit

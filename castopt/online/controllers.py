@@ -171,7 +171,8 @@ class VariationalController(_Base):
         Tension bound [N].
     budget_steps
         RK4 steps the Gauss-Newton refinement may spend inside the table's domain ("while
-        time allows"; ~2 flights with the default); ``0`` = table + correction only.
+        time allows"; the default buys one flight and one Gauss-Newton step); ``0`` = table +
+        correction only.
     outside_budget_steps
         The same outside the domain (the bounded solve from the nearest entry).
     h
@@ -186,7 +187,7 @@ class VariationalController(_Base):
     name = "variational"
 
     def __init__(self, P: np.ndarray, table: NominalTable, u_max: float = 10.0,
-                 budget_steps: int = 1500, outside_budget_steps: int = 3000, h: float = 4e-3,
+                 budget_steps: int = 60, outside_budget_steps: int = 600, h: float = 0.016,
                  horizon: float = 2.0, tol_u: float = 1e-7, lead: bool = False) -> None:
         super().__init__(P, u_max)
         self.table = table

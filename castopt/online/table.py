@@ -219,7 +219,7 @@ def planar_throws(values: dict[str, dict[str, Any]], x0s: np.ndarray) -> np.ndar
 def build_nominal_table(throws: np.ndarray, x0s: np.ndarray, taus: np.ndarray, dxs: np.ndarray,
                         m: float, g: float, y_ground: float, u_max: float,
                         horizon: float = 3.0, h: float = 2e-3,
-                        rdot_tol: float = 1e-6) -> NominalTable:
+                        rdot_tol: float = 1e-6, reach_tol: float = 1e-3) -> NominalTable:
     """Compute the nominal table on the grid ``x0s x taus x dxs`` for the given throws.
 
     Parameters
@@ -232,6 +232,8 @@ def build_nominal_table(throws: np.ndarray, x0s: np.ndarray, taus: np.ndarray, d
         Flight model and tension bound.
     horizon, h
         Largest flight time and the RK4 step of the kernels.
+    reach_tol
+        A point is valid only when its nominal flight reaches its target within this [m].
     """
     for name, a in (("x0", x0s), ("tau", taus), ("dx", dxs)):
         a = np.asarray(a, float)
@@ -280,7 +282,9 @@ def build_nominal_table(throws: np.ndarray, x0s: np.ndarray, taus: np.ndarray, d
                 row[ok.ROW_A:ok.ROW_A + 8] = sens[0:2, 0:4].reshape(-1)
                 row[ok.ROW_B:ok.ROW_B + 2] = sens[0:2, 4]
                 row[ok.ROW_VF:ok.ROW_VF + 2] = end[2:4]
-                valid[i, j, k] = bool(np.all(np.isfinite(row)))
+                # only flights that reach their target are nominal solutions
+                reach = math.hypot(fl[0] - target[0], fl[1] - target[1]) <= reach_tol
+                valid[i, j, k] = bool(reach and np.all(np.isfinite(row)))
     meta = {"m": float(m), "g": float(g), "y_ground": float(y_ground), "u_max": float(u_max),
             "horizon": float(horizon), "h": float(h)}
     return NominalTable((np.asarray(x0s, float), np.asarray(taus, float),
@@ -326,5 +330,5 @@ def _digest(values: dict[str, dict[str, Any]], grid: dict[str, tuple]) -> str:
     import json
 
     keep = {s: values[s] for s in ("model", "swing", "throw", "steering", "sim") if s in values}
-    text = json.dumps({"values": keep, "grid": grid}, sort_keys=True, default=str)
+    text = json.dumps({"values": keep, "grid": grid, "version": 2}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
