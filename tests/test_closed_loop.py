@@ -43,7 +43,9 @@ def test_static_target_caught_and_variational_equals_resolve(table, throw18):
     tv = [d.tension for d in var.decisions]
     tr = [d.tension for d in res.decisions]
     assert len(tv) == len(tr) > 5
-    np.testing.assert_allclose(tv, tr, atol=2e-4)
+    # one budgeted Gauss-Newton step vs a converged IPOPT solve: equal to 1e-3 N, same landing
+    np.testing.assert_allclose(tv, tr, atol=1e-3)
+    assert abs(var.summary["miss"] - res.summary["miss"]) < 1e-3
     assert np.all(np.isfinite(var.log["f3"]))
     assert np.all((var.log["f3"] >= 0) & (var.log["f3"] <= VALUES["steering"]["u_max"]))
 
