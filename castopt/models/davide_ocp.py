@@ -29,14 +29,13 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from castopt.core.davide import rk4_piecewise
+from castopt.core.davide import pd_seed_flight, rk4_piecewise
 from castopt.errors import ParameterError, SolveError
 from castopt.models.davide import (
     CONTROL_NAMES,
     STATE_NAMES,
     DavideGeometry,
     attachment_points,
-    cable_matrix_np,
     check_target,
     dynamics_function,
     normal_coordinate,
@@ -221,7 +220,7 @@ class DavideMinTime:
         st = self.settings
         self.method = MultipleShooting(N=st.N, integrator="rk4", substeps=st.substeps,
                                        ipopt=IpoptOptions(tol=st.tol, max_iter=st.max_iter))
-        self.refinement = SwitchingTimeRefinement(segments=st.refine_segments,
+        self.refinement = SwitchingTimeRefinement.for_long_arcs(segments=st.refine_segments,
                                                   substeps=st.refine_substeps)
 
     @classmethod
@@ -282,27 +281,18 @@ class DavideMinTime:
         ``[0, u_max]``) and cut where it comes closest to the target state; the states, tensions
         and that time form the guess.
         """
-        from scipy.optimize import lsq_linear
-
         geom = self.geom
         t_max = t_max if t_max is not None else min(4.0, self.settings.tf_max)
-        A = self.attachments(alpha0)
-        xk = throw_state(alpha0, geom)
-        goal = np.concatenate([target, np.zeros(3)])
-        gvec = np.array([0.0, 0.0, geom.g])
-        d0 = float(np.linalg.norm(target - xk[:3]))
+        x0 = throw_state(alpha0, geom)
+        d0 = float(np.linalg.norm(target - x0[:3]))
         w = 2.0 * math.sqrt(geom.u_max / geom.m / max(d0, 1e-3))
-        xs, us, errs = [xk], [], [float(np.linalg.norm(xk - goal))]
-        for _ in range(int(round(t_max / dt))):
-            G = cable_matrix_np(xk[:3], alpha0, geom.b)
-            a_des = -w * w * (xk[:3] - target) - 2 * 0.7 * w * xk[3:] + gvec
-            u = lsq_linear(-G / geom.m, a_des, bounds=(self.u_lower, geom.u_max)).x
-            xk = rk4_piecewise(xk, np.array([dt]), u[None, :], A, geom.m, geom.g, 2)[-1]
-            xs.append(xk)
-            us.append(u)
-            errs.append(float(np.linalg.norm(xk - goal)))
-        k = max(int(np.argmin(errs)), 10)
-        xs_a, us_a = np.array(xs[:k + 1]), np.array(us[:k])
+        n = int(round(t_max / dt))
+        xs_all, us_all = np.empty((n + 1, 6)), np.empty((n, 3))
+        k = pd_seed_flight(x0, np.asarray(target, dtype=float), self.attachments(alpha0), geom.m,
+                           geom.g, float(self.u_lower), geom.u_max, w, 0.7, dt, xs_all, us_all)
+        xs, us = xs_all, us_all
+        k = max(k, 10)
+        xs_a, us_a = xs[:k + 1], us[:k]
         T = k * dt
         tt = np.linspace(0.0, T, k + 1)
 
@@ -444,9 +434,6 @@ class DavideMinTime:
                f"tf <= {self.settings.tf_max} s with u_max = {self.geom.u_max} N")
         if st is SolveStatus.SUCCESS:  # pragma: no cover - defensive
             st = SolveStatus.ERROR
-        if st in (SolveStatus.ITERATION_LIMIT, SolveStatus.NUMERICAL_ERROR,
-                  SolveStatus.ACCEPTABLE, SolveStatus.ERROR, SolveStatus.NOT_SOLVED):
-            st = SolveStatus.UNREACHABLE if st is not SolveStatus.ACCEPTABLE else st
         return DavideResult(st, math.nan, alpha0, wrap(alpha0 - bearing(target)), grid, None,
                             math.inf, sweep, msg)
 

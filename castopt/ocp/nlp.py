@@ -34,6 +34,8 @@ class IpoptOptions:
         IPOPT verbosity (0: silent).
     extra
         Any further ``ipopt.*`` options.
+    expand
+        Expand the NLP to SX before solving (fast evaluation, slower to build for large graphs).
     """
 
     tol: float = 1e-8
@@ -41,11 +43,12 @@ class IpoptOptions:
     constr_viol_tol: float = 1e-9
     print_level: int = 0
     extra: tuple[tuple[str, Any], ...] = ()
+    expand: bool = True
 
     def as_dict(self, warm: bool = False) -> dict[str, Any]:
         """CasADi ``nlpsol`` options."""
         opts: dict[str, Any] = {
-            "expand": True,
+            "expand": self.expand,
             "print_time": False,
             "error_on_fail": False,
             "ipopt.print_level": self.print_level,
@@ -80,7 +83,7 @@ class BuiltNLP:
         IPOPT settings.
     """
 
-    nlp: dict[str, ca.SX]
+    nlp: dict[str, Any]
     lbw: np.ndarray
     ubw: np.ndarray
     lbg: np.ndarray

@@ -295,6 +295,18 @@ class SwitchingTimeRefinement:
     _cache: dict[tuple, tuple[OptimalControlProblem, BuiltNLP]] = field(
         default_factory=dict, repr=False)
 
+    @classmethod
+    def for_long_arcs(cls, segments: int, substeps: int, **kwargs: Any) -> SwitchingTimeRefinement:
+        """Settings for many arcs with many integration steps each (e.g. DAVIDE).
+
+        The NLP stays an MX graph calling the segment integrator (cheap to build) and IPOPT uses a
+        limited-memory Hessian; near a regular arc structure the switching-time problem is almost
+        square, so convergence stays fast.
+        """
+        ipopt = IpoptOptions(tol=1e-9, constr_viol_tol=1e-12, max_iter=300, expand=False,
+                             extra=(("hessian_approximation", "limited-memory"),))
+        return cls(segments=segments, substeps=substeps, ipopt=ipopt, **kwargs)
+
     def options(self) -> dict[str, Any]:
         """Canonical options (for digests)."""
         return {"method": "switching_time", "segments": self.segments,
@@ -306,8 +318,12 @@ class SwitchingTimeRefinement:
         nx, nu, ns, npar = pr.nx, pr.nu, pr.ns, pr.np_
         n_arcs, G = len(st.phases), self.segments
         n_nodes = n_arcs * G + 1
-        w = ca.SX.sym("w", n_arcs + n_nodes * nx + ns)
-        p = ca.SX.sym("p", npar)
+        # Without expansion the NLP is an MX graph calling the (SX) segment integrator: building
+        # stays cheap however many arcs and RK4 steps there are (pair it with a limited-memory
+        # Hessian); expanded, it is one SX graph (fast to evaluate, slow to build when large).
+        sym = ca.SX if self.ipopt.expand else ca.MX
+        w = sym.sym("w", n_arcs + n_nodes * nx + ns)
+        p = sym.sym("p", npar)
         D = w[:n_arcs]
         X = ca.reshape(w[n_arcs:n_arcs + n_nodes * nx], nx, n_nodes)
         S = w[n_arcs + n_nodes * nx:]
@@ -321,7 +337,7 @@ class SwitchingTimeRefinement:
         add(X[:, 0] - as_sx_function(pr.initial_state)(S, p))
         steps = {k: step_function(ph.dynamics, nx, nu, ns, npar, pr.running_cost, "rk4",
                                   self.substeps) for k, ph in enumerate(pr.phases)}
-        running = ca.SX(0)
+        running = sym(0)
         for a in range(n_arcs):
             k = int(st.phases[a])
             ua = ca.DM(st.levels[a])
@@ -363,7 +379,7 @@ class SwitchingTimeRefinement:
         lbg_a, ubg_a = np.concatenate(lbg), np.concatenate(ubg)
         n_eq = int(np.sum(lbg_a == ubg_a))
         n_dummy = max(1, n_eq - w.numel() + 1)
-        z = ca.SX.sym("z", n_dummy)
+        z = sym.sym("z", n_dummy)
         J = J + 0.5 * ca.sumsqr(z)
         lbw = np.concatenate([lbw, np.full(n_dummy, -np.inf)])
         ubw = np.concatenate([ubw, np.full(n_dummy, np.inf)])
@@ -377,7 +393,8 @@ class SwitchingTimeRefinement:
         if key not in self._cache:
             nlp = self._build(problem, st)
             if loose:
-                nlp.options = IpoptOptions(tol=1e-10, constr_viol_tol=1e-11, max_iter=300, extra=(
+                nlp.options = IpoptOptions(tol=1e-10, constr_viol_tol=1e-11, max_iter=300,
+                                           expand=self.ipopt.expand, extra=(
                     ("bound_push", 1e-12), ("bound_frac", 1e-12), ("mu_init", 1e-9)))
             self._cache[key] = (problem, nlp)
         return self._cache[key][1]
