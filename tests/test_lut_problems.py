@@ -91,3 +91,31 @@ def test_davide_radial_table_rotates_onto_the_target(tmp_path):
     e = t.query(target)
     np.testing.assert_allclose(e["x"][-1, :3], target, atol=1e-6)
     assert float(e["tf"]) == pytest.approx(float(t.data["tf"][0]))
+
+
+def test_davide_full_3d_grid_option(tmp_path):
+    from castopt.errors import ParameterError
+
+    spec_text = """
+[table]
+adapter = "davide"
+problem = "davide_3d"
+batch_size = 4
+[grid.x]
+values = [1.0, 1.5]
+[grid.y]
+values = [-0.5, 0.5]
+[grid.z]
+values = [0.0]
+"""
+    path = tmp_path / "davide3d.toml"
+    path.write_text(spec_text)
+    spec = load_spec(path)
+    assert spec.table_adapter.axis_names == ("x", "y", "z")
+    assert not spec.table_adapter.radial and spec.n_points == 4
+    q, ctx = DavideTable.to_grid(np.array([1.2, 0.1, 0.0]), {"adapter_layout": "cartesian"})
+    np.testing.assert_allclose(q, [1.2, 0.1, 0.0])
+    bad = tmp_path / "bad.toml"
+    bad.write_text(spec_text.replace("[grid.z]\nvalues = [0.0]\n", ""))
+    with pytest.raises(ParameterError, match="expects the axes"):
+        load_spec(bad)
