@@ -48,35 +48,46 @@ def planar_spec(quick: bool) -> BuildSpec:
         "grid.target_offset.num": "8" if quick else "11", "table.batch_size": "11"})
 
 
+def planar_throughput_spec(quick: bool) -> BuildSpec:
+    """A larger planar grid for the throughput figures (worker start-up amortised)."""
+    return load_spec("planar_steering", {
+        "grid.elapsed.num": "2", "grid.elapsed.stop": "0.1",
+        "grid.tension_held.num": "1" if quick else "2", "grid.tension_held.stop": "0.2",
+        "grid.target_offset.num": "21", "table.batch_size": "21"})
+
+
 def per_point(spec: BuildSpec) -> dict[str, dict[str, list[float]]]:
-    """Per-point solve time and iterations: warm, cold (NLP built once), rebuilt per point."""
+    """Per-point wall time, CPU time and iterations: warm, cold (NLPs built once), rebuilt.
+
+    The three modes are interleaved batch by batch so that a varying machine load affects them
+    alike; CPU seconds (``time.process_time``) are the load-independent measure.
+    """
     worker = spec.table_adapter.make_worker()
     batches = batch_indices(spec)
     # build every NLP once before timing (first point of every batch, discarded)
     for b in batches:
         worker.solve_batch(grid_points(spec, b[:1]), b[:1], warm_start=False)
-    out: dict[str, dict[str, list[float]]] = {}
-    for mode, warm in (("warm", True), ("cold", False)):
-        times: list[float] = []
-        iters: list[float] = []
-        ok = 0
-        for b in batches:
-            r = worker.solve_batch(grid_points(spec, b), b, warm_start=warm)
-            times += list(r["solve_time"])
-            iters += list(r["iterations"].astype(float))
-            ok += int(np.sum(r["status"] == 0))
-        out[mode] = {"time": times, "iterations": iters, "success": [ok]}
-    times, iters, ok = [], [], 0
+    out: dict[str, dict[str, list[float]]] = {
+        m: {"time": [], "cpu": [], "iterations": [], "success": [0]}
+        for m in ("warm", "cold", "rebuild")}
     for b in batches:
-        for i in b:
-            t0 = time.perf_counter()
+        pts = grid_points(spec, b)
+        for mode, warm in (("warm", True), ("cold", False)):
+            c0 = time.process_time()
+            r = worker.solve_batch(pts, b, warm_start=warm)
+            cpu = (time.process_time() - c0) / len(b)
+            out[mode]["time"] += list(r["solve_time"])
+            out[mode]["cpu"] += [cpu] * len(b)
+            out[mode]["iterations"] += list(r["iterations"].astype(float))
+            out[mode]["success"][0] += int(np.sum(r["status"] == 0))
+        for k, i in enumerate(b):
+            t0, c0 = time.perf_counter(), time.process_time()
             fresh = spec.table_adapter.make_worker()  # a new problem object: NLPs rebuilt
-            r = fresh.solve_batch(grid_points(spec, np.array([i])), np.array([i]),
-                                  warm_start=False)
-            times.append(time.perf_counter() - t0)
-            iters.append(float(r["iterations"][0]))
-            ok += int(r["status"][0] == 0)
-    out["rebuild"] = {"time": times, "iterations": iters, "success": [ok]}
+            r = fresh.solve_batch(pts[k:k + 1], np.array([i]), warm_start=False)
+            out["rebuild"]["time"].append(time.perf_counter() - t0)
+            out["rebuild"]["cpu"].append(time.process_time() - c0)
+            out["rebuild"]["iterations"].append(float(r["iterations"][0]))
+            out["rebuild"]["success"][0] += int(r["status"][0] == 0)
     return out
 
 
@@ -92,25 +103,32 @@ def main(quick: bool = False) -> None:
     """Run the benchmark and write ``bench/results/lut.md`` / ``.json``."""
     import os
 
-    rows = []
+    rows: list[list[object]] = []
     figures: dict[str, object] = {}
     load0 = os.getloadavg()[0]
-    for label, spec in (("one_cable numeric", one_cable_spec(quick)),
-                        ("planar constant tension", planar_spec(quick))):
+    for label, spec, big in (("one_cable numeric", one_cable_spec(quick), one_cable_spec(quick)),
+                             ("planar constant tension", planar_spec(quick),
+                              planar_throughput_spec(quick))):
         pp = per_point(spec)
         med = {m: distribution(pp[m]["time"])["median"] for m in pp}
+        cpu = {m: float(np.mean(pp[m]["cpu"])) for m in pp}
         it = {m: float(np.mean(pp[m]["iterations"])) for m in pp}
-        rate1 = throughput(spec, 1)
-        rate2 = throughput(spec, 2)
-        n = spec.n_points
+        rate1 = throughput(big, 1)
+        rate2 = throughput(big, 2)
         rows += [
-            [label, "points", n, "", ""],
+            [label, "points (per-point figures / throughput)", f"{spec.n_points} / {big.n_points}",
+             "", ""],
             [label, "build throughput, 1 worker [points/s]", rate1, "", ""],
             [label, "build throughput, 2 workers [points/s]", rate2, "2w / 1w", rate2 / rate1],
-            [label, "median time per point, warm [s]", med["warm"], "", ""],
-            [label, "median time per point, cold [s]", med["cold"], "cold / warm",
+            [label, "mean CPU time per point, warm [s]", cpu["warm"], "", ""],
+            [label, "mean CPU time per point, cold [s]", cpu["cold"], "cold / warm",
+             cpu["cold"] / cpu["warm"]],
+            [label, "mean CPU time per point, NLP rebuilt per point [s]", cpu["rebuild"],
+             "rebuild / warm", cpu["rebuild"] / cpu["warm"]],
+            [label, "median wall time per point, warm [s]", med["warm"], "", ""],
+            [label, "median wall time per point, cold [s]", med["cold"], "cold / warm",
              med["cold"] / med["warm"]],
-            [label, "median time per point, NLP rebuilt per point [s]", med["rebuild"],
+            [label, "median wall time per point, NLP rebuilt [s]", med["rebuild"],
              "rebuild / warm", med["rebuild"] / med["warm"]],
             [label, "mean IPOPT iterations per point, warm", it["warm"], "", ""],
             [label, "mean IPOPT iterations per point, cold", it["cold"], "cold / warm",
@@ -120,20 +138,24 @@ def main(quick: bool = False) -> None:
              f"{pp['rebuild']['success'][0]}", "", ""],
         ]
         figures[label] = {
-            "points": n,
+            "points": spec.n_points,
+            "throughput_points": big.n_points,
             "throughput_1_worker": {"value": rate1, "unit": "points/s"},
             "throughput_2_workers": {"value": rate2, "unit": "points/s"},
             "speedup_2_workers": {"value": rate2 / rate1, "unit": ""},
-            "time_per_point": {m: {**distribution(pp[m]["time"]), "unit": "s"} for m in pp},
+            "wall_time_per_point": {m: {**distribution(pp[m]["time"]), "unit": "s"} for m in pp},
+            "cpu_time_per_point_mean": {m: {"value": cpu[m], "unit": "s"} for m in pp},
             "iterations_per_point": {m: distribution(pp[m]["iterations"]) for m in pp},
-            "ratio_cold_over_warm_time": med["cold"] / med["warm"],
-            "ratio_rebuild_over_warm_time": med["rebuild"] / med["warm"],
+            "ratio_cold_over_warm_cpu": cpu["cold"] / cpu["warm"],
+            "ratio_rebuild_over_warm_cpu": cpu["rebuild"] / cpu["warm"],
+            "ratio_rebuild_over_cold_cpu": cpu["rebuild"] / cpu["cold"],
             "ratio_cold_over_warm_iterations": it["cold"] / it["warm"],
             "successes": {m: pp[m]["success"][0] for m in pp},
         }
     figures["load_average_at_start"] = load0
     notes = f"""
-Per-point times are wall-clock seconds of one point's solve inside a worker (all its NLP solves:
+Per-point CPU times (process time, insensitive to other load on the machine) and wall-clock times
+of one point's solve inside a worker (all its NLP solves:
 every admissible crossing count and the refinement for the 1-cable problem; the NLP, its polish
 and the kernel scan for the planar one), NLPs already built, except "rebuilt per point", which
 constructs the problem object and its NLPs for every point (what a loop over fresh problem
