@@ -76,7 +76,6 @@ def test_planar_table_physics(planar_table):
     assert e.status is QueryStatus.INTERPOLATED and u[1] < e["tension"] < u[0]
 
 
-@pytest.mark.slow
 def test_davide_radial_table_rotates_onto_the_target(tmp_path):
     path = tmp_path / "davide.h5"
     spec = load_spec("davide", {"grid.distance.num": "2", "grid.distance.start": "1.4",
