@@ -166,3 +166,16 @@ def test_bad_parameters(problem, method):
         MultipleShooting(N=0)
     with pytest.raises(ParameterError, match="integrator"):
         MultipleShooting(integrator="magic")
+
+
+def test_refinement_worse_than_grid_is_not_a_success(problem, method):
+    grid = method.solve(problem, {"x0": 1.0}, guess={"tf": 2.0}, fix_statics={"scale": 1.0})
+    good = SwitchingTimeRefinement().refine(problem, grid, fix_statics={"scale": 1.0})
+    assert good.success
+    # a grid cost the refinement cannot reach (as when the refinement lands on another
+    # stationary point than the one the grid found) must not be reported as a success
+    grid.cost = good.cost * 0.9
+    out = SwitchingTimeRefinement().refine(problem, grid, fix_statics={"scale": 1.0},
+                                           raise_on_failure=False)
+    assert out.status is SolveStatus.NUMERICAL_ERROR
+    assert "worse" in out.message

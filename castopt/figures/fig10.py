@@ -16,14 +16,20 @@ from castopt.models.davide_ocp import DavideMinTime, DavideResult
 from castopt.problems import load_problem_file
 
 
+def global_optimum(solver: DavideMinTime, target: np.ndarray, quick: bool) -> DavideResult:
+    """Global optimum over alpha0; ``quick``: an 8-angle sweep without continuation."""
+    sweep = solver.sweep(target, n=8, continuation=False) if quick else None
+    return solver.optimise(target, sweep=sweep)
+
+
 def radial_spread(solver: DavideMinTime, distance: float, height: float, bearings: int,
-                  full: bool = True) -> dict[str, object]:
+                  quick: bool = False) -> dict[str, object]:
     """Optimal tf at ``bearings`` bearings of one distance; relative spread (max-min)/mean."""
     tfs, alphas, stats = [], [], []
     for k in range(bearings):
         beta = 2 * math.pi * k / bearings + 0.1
         target = np.array([distance * math.cos(beta), distance * math.sin(beta), height])
-        res = solver.optimise(target)
+        res = global_optimum(solver, target, quick)
         tfs.append(res.tf)
         alphas.append(res.alpha0_relative)
         stats.append(res.status.value)
@@ -53,7 +59,7 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
             if math.hypot(xs[j], y) < 0.5:
                 continue
             beta = math.atan2(y, xs[j])
-            res = (solver.optimise(target) if prev is None or not prev.success
+            res = (global_optimum(solver, target, quick) if prev is None or not prev.success
                    else solver.continue_from(target, prev, rotate_by=beta - prev_beta))
             if res.success:
                 tf[i, j] = res.tf
@@ -69,7 +75,7 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
     bx.plot(r.ravel(), tf.ravel(), "o", ms=4, label="grid targets")
     dists = tg["distances"][:1] if quick else tg["distances"]
     bearings = 2 if quick else tg["bearings"]
-    checks = [radial_spread(solver, d, tg["height"], bearings) for d in dists]
+    checks = [radial_spread(solver, d, tg["height"], bearings, quick) for d in dists]
     for c in checks:
         bx.plot([c["distance"]] * len(c["tf"]), c["tf"], "kx", ms=8)
     bx.plot([], [], "kx", label=f"{bearings} bearings per distance")

@@ -280,8 +280,11 @@ class SwitchingTimeRefinement:
     level_tol, max_transition, max_switches
         Passed to :func:`detect_structure`.
     enrich
-        Add zero-length candidate arcs at phase boundaries
-        (:func:`enrich_at_phase_boundaries`) before solving.
+        Try zero-length candidate arcs at phase boundaries (:func:`enrich_at_phase_boundaries`)
+        once the detected structure is refined.
+    worse_margin
+        A refined cost above the grid cost by more than this fraction (of ``max(|cost|, 1)``) is
+        reported as a failure (status ``numerical_error``).
     """
 
     segments: int = 4
@@ -292,6 +295,7 @@ class SwitchingTimeRefinement:
     max_transition: int = 2
     max_switches: int | None = None
     enrich: bool = True
+    worse_margin: float = 1e-3
     _cache: dict[tuple, tuple[OptimalControlProblem, BuiltNLP]] = field(
         default_factory=dict, repr=False)
 
@@ -550,6 +554,14 @@ class SwitchingTimeRefinement:
                 if better is None:
                     break
                 refined = better
+        # The refined optimum of the detected structure can only differ from the grid optimum
+        # by the grid's resolution. A clearly worse cost means the switching-time NLP converged
+        # to another stationary point (e.g. from a misread structure): not a success.
+        margin = self.worse_margin * max(abs(solution.cost), 1.0)
+        if refined.success and solution.success and refined.cost > solution.cost + margin:
+            refined.status = SolveStatus.NUMERICAL_ERROR
+            refined.message = (f"refinement converged to a worse point: cost {refined.cost:.10g} "
+                               f"> grid cost {solution.cost:.10g}")
         if raise_on_failure and not refined.success:
             raise SolveError(f"{problem.name}: switching-time refinement failed "
                              f"({refined.return_status})", refined.status, refined)
