@@ -65,18 +65,88 @@ notebook("02_planar_steering.ipynb", [
     ("code", "general = steering.solve((1.8, 0.0), form='general')\n"
              "constant = steering.solve((1.8, 0.0), form='constant')\n"
              "for r in (general, constant):\n"
-             "    print({k: v for k, v in r.as_dict().items() if k in "
-             "('form', 'status', 'tf_s', 'miss_m', 'tension_N')})\n"
+             "    keys = ('form', 'status', 'tf_s', 'miss_m', 'tension_N')\n"
+             "    print({k: v for k, v in r.as_dict().items() if k in keys})\n"
              "assert general.success"),
     ("code", "from castopt.figures import fig4, fig5\n\nfig4.make(quick=True)"),
     ("code", "fig5.make(quick=True)"),
+])
+
+notebook("03_davide_3d.ipynb", [
+    ("md", "# DAVIDE: 3-cable minimum-time steering (Eq. 12)\n\n"
+           "Three cables pull the end-effector towards the corners of a triangular platform "
+           "that turned about the vertical axis before the throw. The throwing angle is a static "
+           "decision variable of one built NLP; the target is an NLP parameter. The minimum "
+           "time is bang-bang; the refinement makes the switching times exact and an "
+           "independent integration checks the result."),
+    ("code", "import numpy as np\n\n"
+             "from castopt.models.davide_ocp import DavideMinTime\n"
+             "from castopt.problems import load_problem_file\n\n"
+             "solver = DavideMinTime.from_file(load_problem_file('davide_3d'))\n"
+             "target = np.array([1.5, 0.0, 0.0])\n"
+             "sweep = solver.sweep(target, n=8, continuation=False)\n"
+             "for rel, tf in zip(sweep.relative, sweep.tf, strict=True):\n"
+             "    print(f'alpha0 - bearing = {rel:5.2f} rad: tf = {tf:.4f} s')"),
+    ("code", "best = sweep.alpha0[sweep.best(1)[0]]\n"
+             "res = solver.solve_at(target, best)\n"
+             "print(res.status.value, 'tf =', res.tf, 'defect of the independent check', "
+             "res.defect)\n"
+             "print('switching times per cable:', res.refined.switching_times())\n"
+             "assert res.success and res.defect < 1e-8\n"
+             "assert np.all(res.refined.u >= 0) and np.all(res.refined.u <= solver.geom.u_max)"),
+    ("code", "from castopt.figures import fig11\n\nfig11.make(quick=True)"),
+])
+
+notebook("04_lookup_tables.ipynb", [
+    ("md", "# Lookup tables\n\n"
+           "Solutions over grids are stored in HDF5 tables (`docs/lut-format.md`) with the digest "
+           "of the problem definition and solver options; loading with `expect=` refuses a "
+           "table made for other parameters, and failed grid points are never interpolated. "
+           "Here: a small 1-cable table built now, and the shipped DAVIDE table."),
+    ("code", "import tempfile\n"
+             "from pathlib import Path\n\n"
+             "from castopt.lut.build import build_table\n"
+             "from castopt.lut.spec import load_spec\n"
+             "from castopt.lut.table import LookupTable, check_table\n"
+             "from castopt.problems import load_problem_file\n\n"
+             "spec = load_spec('one_cable', {'grid.x0.num': '7', 'grid.v0.num': '7'})\n"
+             "path = Path(tempfile.mkdtemp()) / 'one_cable_small.h5'\n"
+             "report = build_table(spec, path, progress=False)\n"
+             "print(report)\n"
+             "print(check_table(path)['ok'])"),
+    ("code", "table = LookupTable.load(path, expect=load_problem_file('one_cable'))\n"
+             "entry = table.query((0.9, -0.3))\n"
+             "print(entry.status, 'tf =', entry['tf'])\n"
+             "print('failed points:', table.failed())"),
+    ("code", "from castopt.errors import TableError\n\n"
+             "try:\n"
+             "    LookupTable.load(path, expect=load_problem_file('one_cable', {'u_max': '2'}))\n"
+             "except TableError as exc:\n"
+             "    print('refused:', exc)"),
+    ("code", "davide = LookupTable.load('../lut/davide.h5', "
+             "expect=load_problem_file('davide_3d'))\n"
+             "q = davide.query((0.0, 1.5, 0.0))  # rotated onto the (distance, height) grid\n"
+             "print(q.status, 'tf =', q['tf'], 'alpha0 =', q['alpha0'])"),
+])
+
+notebook("05_closed_loop.ipynb", [
+    ("md", "# Closed loop: impulse-based vs variational steering of the planar manipulator\n\n"
+           "The planar casting manipulator swings up, throws and is steered while a camera "
+           "measures the target every 62.5 ms (with delay and noise). The experiment of "
+           "Sec. IV-C: target detected at 1.81 m moving towards the base at 0.5 m/s, "
+           "control updates about every 0.25 s."),
+    ("code", "from castopt.sim.experiment import sec4c_experiment, summary_table\n\n"
+             "results = sec4c_experiment(controllers=('impulse', 'variational'))\n"
+             "for row in summary_table(results):\n"
+             "    print(row)"),
+    ("code", "from castopt.figures import fig17\n\nfig17.draw(results)"),
 ])
 
 notebook("06_vision.ipynb", [
     ("md", "# Vision: calibration and target tracking\n\n"
            "Synthetic 640x480 frames of the throwing plane (red calibration markers, blue "
            "target), a homography from the markers, and contour detection of the target."),
-    ("code", "import numpy as np\n"
+    ("code", "import numpy as np\n\n"
              "from castopt.vision import CameraModel, Renderer, SceneOptions, Tracker, "
              "random_targets\n\n"
              "camera = CameraModel()\n"

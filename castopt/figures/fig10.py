@@ -46,7 +46,7 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
     pf = load_problem_file("davide_3d", overrides)
     solver = DavideMinTime.from_file(pf)
     tg = pf.values["targets"]
-    n = 4 if quick else tg["grid_points"]
+    n = 3 if quick else tg["grid_points"]
     ext = tg["grid_extent"]
     xs = np.linspace(-ext, ext, n)
     tf = np.full((n, n), np.nan)
@@ -73,17 +73,20 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
     ax.set_title(f"optimal tf at optimal α0 (z = {tg['height']:g} m)")
     r = np.hypot(*np.meshgrid(xs, xs))
     bx.plot(r.ravel(), tf.ravel(), "o", ms=4, label="grid targets")
-    dists = tg["distances"][:1] if quick else tg["distances"]
-    bearings = 2 if quick else tg["bearings"]
+    # quick: the symmetry check is left to `castopt reproduce`'s radial-symmetry claim
+    dists = [] if quick else tg["distances"]
+    bearings = tg["bearings"]
     checks = [radial_spread(solver, d, tg["height"], bearings, quick) for d in dists]
     for c in checks:
         bx.plot([c["distance"]] * len(c["tf"]), c["tf"], "kx", ms=8)
-    bx.plot([], [], "kx", label=f"{bearings} bearings per distance")
+    if checks:
+        bx.plot([], [], "kx", label=f"{bearings} bearings per distance")
     spread = [c["relative_spread"] for c in checks]
     bx.set_xlabel("target distance [m]")
     bx.set_ylabel("optimal tf [s]")
     bx.set_title("radial symmetry: spread " + ", ".join(
-        "n/a" if s is None else f"{s:.1e}" for s in spread))
+        "n/a" if s is None else f"{s:.1e}" for s in spread) if checks else
+        "tf against target distance (quick: no bearing check)")
     bx.legend(fontsize=8)
     fig.suptitle(f"DAVIDE (g = {solver.geom.g:g} m/s²){' [quick]' if quick else ''}")
     fig.tight_layout()

@@ -22,7 +22,7 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
     pf = load_problem_file("davide_3d", overrides)
     solver = DavideMinTime.from_file(pf)
     tg = pf.values["targets"]
-    n = 8 if quick else 48
+    n = 6 if quick else 48
     fig, ax = plt.subplots(figsize=(7, 4.2))
     facts: dict[str, object] = {"g": solver.geom.g, "sweep_points": n, "distances": {}}
     for d in tg["distances"]:

@@ -108,4 +108,132 @@ def vision_accuracy(quick: bool = False) -> Claim:
     )
 
 
-CLAIMS = [one_cable_bang_bang, braking_time_earlier, vision_accuracy]
+_DAVIDE: dict[bool, tuple] = {}
+
+
+def _davide_optimum(quick: bool) -> tuple:
+    """(solver, target, sweep, result) of the default DAVIDE target, computed once per run."""
+    if quick not in _DAVIDE:
+        from castopt.models.davide_ocp import DavideMinTime
+        from castopt.problems import load_problem_file
+
+        pf = load_problem_file("davide_3d")
+        solver = DavideMinTime.from_file(pf)
+        target = np.asarray(pf.values["targets"]["default"], dtype=float)
+        sweep = solver.sweep(target, n=12 if quick else 24, continuation=not quick)
+        _DAVIDE[quick] = (solver, target, sweep, solver.optimise(target, sweep=sweep))
+    return _DAVIDE[quick]
+
+
+def davide_throw_angle(quick: bool = False) -> Claim:
+    """Optimal throwing angle of DAVIDE (Sec. III-B, Fig. 9: 3 pi / 4)."""
+    solver, target, sweep, res = _davide_optimum(quick)
+    rel = float(res.alpha0_relative)
+    mirrored = float((math.pi - rel) % (2 * math.pi))
+    paper = 3 * math.pi / 4
+    close = min(abs(rel - paper), abs(mirrored - paper)) < 0.2
+    return Claim(
+        "optimal throwing angle (DAVIDE)",
+        "alpha0* = 3 pi / 4 = 2.356 rad relative to the target direction",
+        f"alpha0* - bearing = {rel:.4f} rad ({math.degrees(rel):.1f} deg), tf* = {res.tf:.6f} s, "
+        f"status {res.status.value}; mirrored sense of rotation: {mirrored:.4f} rad",
+        close if res.success else None,
+        "global search: sweep of fixed angles through one built NLP, local solves with alpha0 "
+        "free, bang-bang refinement, independent re-integration; the angle depends on b, r, "
+        "omega0 and the sense of rotation, which the paper does not give (docs/davide-3d.md)",
+        {"alpha0_relative": rel, "tf": res.tf, "status": res.status.value,
+         "defect": res.defect, "sweep_points": len(sweep.tf)},
+    )
+
+
+def davide_radial_symmetry(quick: bool = False) -> Claim:
+    """The optimal time depends on the target distance only (Sec. III-B, Fig. 10)."""
+    solver, base, _, first = _davide_optimum(quick)
+    d = float(np.hypot(base[0], base[1]))
+    rel = float(first.alpha0_relative)
+    n = 3 if quick else 8
+    tfs = [first.tf]
+    for k in range(1, n + 1):
+        beta = 2 * math.pi * k / (n + 1) + 0.1
+        tgt = np.array([d * math.cos(beta), d * math.sin(beta), base[2]])
+        res = solver.solve_at(tgt, beta + rel)
+        tfs.append(res.tf if res.success else math.nan)
+    tf_a = np.array(tfs)
+    spread = float((np.nanmax(tf_a) - np.nanmin(tf_a)) / np.nanmean(tf_a))
+    ok = bool(np.all(np.isfinite(tf_a)) and spread < 1e-6)
+    return Claim(
+        "radial symmetry of the optimal time (DAVIDE)",
+        "optimal tf depends on the target distance only",
+        f"{len(tf_a)} bearings at {d:.2f} m: tf = {np.nanmean(tf_a):.6f} s, relative spread "
+        f"{spread:.1e}",
+        ok,
+        "the platform turns with the throw and gravity is along the axis, so the problem is "
+        "invariant under rotations about it; solved at the optimal angle relative to each "
+        "bearing and refined",
+        {"distance": d, "tf": tf_a.tolist(), "spread": spread},
+    )
+
+
+def experiment_timeline(quick: bool = False) -> Claim:
+    """The experiment's timeline (Sec. IV-C)."""
+    from castopt.sim.experiment import sec4c_experiment
+
+    res = sec4c_experiment(controllers=("variational",))["variational"]
+    s = res.summary
+    t0 = float(s["t_throw"])
+    meas = [round(d.time - t0, 3) for d in res.decisions]
+    flight = float(s["flight_time"])
+    paper_meas = [0.249, 0.506, 0.794]
+    paper_flight = 9.6105 - 8.461
+    return Claim(
+        "experiment timeline",
+        "throw at 8.461 s; measurements at 8.710, 8.967, 9.255 s (+0.249, +0.506, +0.794 s); "
+        "end at 9.6105 s (flight 1.150 s)",
+        f"throw at {t0:.3f} s after the start of the swing-up; control updates at "
+        f"+{', +'.join(f'{m:.3f}' for m in meas)} s; flight {flight:.3f} s; "
+        f"miss {1e3 * s['miss']:.1f} mm, caught: {s['caught']}",
+        False,
+        "the update spacing (about 0.25 s) is reproduced by construction; the throw time depends "
+        "on the swing-up law, which the paper omits (ours pumps energy faster), and the flight "
+        "time on the throw and tether parameters, which it does not give: our throw at 1.81 m "
+        f"lands after {flight:.2f} s instead of {paper_flight:.2f} s",
+        {"t_throw": t0, "updates_after_throw": meas, "flight_time": flight,
+         "paper_updates": paper_meas, "paper_flight": paper_flight,
+         "miss": float(s["miss"])},
+    )
+
+
+def continuous_more_reliable(quick: bool = False) -> Claim:
+    """The continuous (piecewise-constant force) method is more reliable (Sec. IV-C)."""
+    from castopt.sim.montecarlo import run_montecarlo
+
+    trials = 24 if quick else 200
+    result = run_montecarlo(trials, seed=5, controllers=("impulse", "variational"),
+                            progress=False)
+    summ = result["summary"]
+    imp, var = summ["impulse"]["moving"], summ["variational"]["moving"]
+
+    def txt(e: dict) -> str:
+        return f"{100 * e['rate']:.0f}% [{100 * e['ci95'][0]:.0f}, {100 * e['ci95'][1]:.0f}]"
+
+    separated = var["ci95"][0] > imp["ci95"][1]
+    worse = var["ci95"][1] < imp["ci95"][0]
+    agree: bool | None = True if separated else (False if worse else None)
+    return Claim(
+        "continuous method more reliable",
+        "empirically more reliable than impulse-based control (no statistics collected)",
+        f"moving targets, {var['n']} trials: variational {txt(var)} vs impulse {txt(imp)} "
+        f"(95% Wilson intervals); slack-tether events variational "
+        f"{summ['variational']['slack_events']['total']} vs impulse "
+        f"{summ['impulse']['slack_events']['total']}",
+        agree,
+        "Monte Carlo over target start, speed (up to 0.5 m/s) and direction, vision noise and "
+        "+-5% model errors; n/a when the intervals overlap. Towards the base the variational "
+        "controller wins clearly, away from it the impulse controller does (docs/montecarlo.md)",
+        {"impulse": summ["impulse"], "variational": summ["variational"], "trials": trials,
+         "wall_time": result["wall_time"]},
+    )
+
+
+CLAIMS = [one_cable_bang_bang, davide_throw_angle, davide_radial_symmetry, braking_time_earlier,
+          vision_accuracy, experiment_timeline, continuous_more_reliable]
