@@ -39,6 +39,7 @@ ADAPTERS: dict[str, str] = {
     "one_cable": "castopt.lut.problems.one_cable:OneCableTable",
     "planar_steering": "castopt.lut.problems.planar_steering:PlanarSteeringTable",
     "davide": "castopt.lut.problems.davide:DavideTable",
+    "planar_online": "castopt.lut.problems.planar_online:PlanarOnlineTable",
 }
 
 

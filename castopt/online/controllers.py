@@ -166,7 +166,9 @@ class VariationalController(_Base):
     P
         Controller's model parameters (``m3``, ``g``, geometry).
     table
-        The :class:`~castopt.online.table.NominalTable`.
+        The :class:`~castopt.online.table.NominalTable` (its ``source``, kept as
+        ``table_source``, says which lookup-table file it was read from and whether that file
+        was the committed ``lut/planar_online.h5``, a cached one or built in this process).
     u_max
         Tension bound [N].
     budget_steps
@@ -191,6 +193,8 @@ class VariationalController(_Base):
                  horizon: float = 2.0, tol_u: float = 1e-7, lead: bool = False) -> None:
         super().__init__(P, u_max)
         self.table = table
+        #: Where the nominal table came from (lookup-table file, cached or built in-process).
+        self.table_source = table.source
         self.m = float(self.P[pm.M3])
         self.g = float(self.P[pm.GRAV])
         self.y_ground = float(table.meta.get("y_ground", 0.0))
@@ -331,8 +335,15 @@ class ResolveController(_Base):
 
 
 def make_controller(name: str, P: np.ndarray, dt: float, values: dict[str, Any],
-                    table: NominalTable | None = None, **options: Any) -> Any:
-    """A controller by CLI name (``impulse``, ``variational``, ``resolve``)."""
+                    table: NominalTable | None = None, table_path: Any = None,
+                    **options: Any) -> Any:
+    """A controller by CLI name (``impulse``, ``variational``, ``resolve``).
+
+    The variational controller takes ``table``, or the lookup table at ``table_path`` (loaded
+    with the digest check against ``values``), or by default the table
+    :func:`castopt.online.table.default_table` finds or builds for ``values``
+    (``lut/planar_online.h5``); its ``table_source`` says which.
+    """
     from castopt.errors import ParameterError
 
     u_max = float(values["steering"]["u_max"])
@@ -342,7 +353,7 @@ def make_controller(name: str, P: np.ndarray, dt: float, values: dict[str, Any],
         if table is None:
             from castopt.online.table import default_table
 
-            table = default_table(values, cache=default_cache_path())
+            table = default_table(values, path=table_path)
         return VariationalController(P, table, u_max, **options)
     if name == "resolve":
         return ResolveController(P, u_max, **options)
@@ -351,9 +362,8 @@ def make_controller(name: str, P: np.ndarray, dt: float, values: dict[str, Any],
 
 
 def default_cache_path() -> Any:
-    """Where the default nominal table is cached (``$CASTOPT_CACHE`` or ``~/.cache/castopt``)."""
-    import os
-    from pathlib import Path
+    """Directory of nominal tables built in-process (``$CASTOPT_CACHE`` or
+    ``~/.cache/castopt``; see :func:`castopt.online.table.resolve_table`)."""
+    from castopt.online.table import cache_dir
 
-    root = Path(os.environ.get("CASTOPT_CACHE", Path.home() / ".cache" / "castopt"))
-    return root / "planar_nominal_table.npz"
+    return cache_dir()

@@ -28,7 +28,9 @@ one-variable kernel's optimum agrees with the core NLP's to ~1e-7 N, see
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,8 @@ from castopt.core import planar_tether as pt
 from castopt.errors import ParameterError, TableError
 
 AXES = ("x0", "tau", "dx")
+#: Model constants a table carries (root attributes ``adapter_<name>`` of a lookup table).
+META_KEYS = ("m", "g", "y_ground", "u_max", "horizon", "h")
 #: Fields of a table read by :meth:`NominalTable.from_lookup_table` (name -> row slice).
 FIELDS = {"u": (ok.ROW_U, 1), "xi_rel": (ok.ROW_XI, 4), "pf_rel": (ok.ROW_PF, 2),
           "A": (ok.ROW_A, 8), "b": (ok.ROW_B, 2), "vf": (ok.ROW_VF, 2)}
@@ -61,6 +65,9 @@ class NominalTable:
         ``(n_x0, 6)``: per ``x0`` the nominal throw state relative to ``H`` and ``H``.
     meta
         Model constants the table was built with (``m``, ``g``, ``y_ground``, ``u_max``, ...).
+    source
+        Where the table came from (set by :func:`default_table`: the lookup-table file and
+        whether it was the committed one, a cached one or built in this process).
     """
 
     axes: tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -68,6 +75,7 @@ class NominalTable:
     valid: np.ndarray
     throws: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
+    source: str = "computed in memory by build_nominal_table"
 
     def __post_init__(self) -> None:
         self.axes = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in self.axes)
@@ -103,49 +111,20 @@ class NominalTable:
         i = int(np.argmin(d))
         return float(fine[i]), cols[i, 4:6].copy()
 
-    def save(self, path: str | Path) -> Path:
-        """Write the table to ``.npz``."""
-        import json
-
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(p, x0=self.axes[0], tau=self.axes[1], dx=self.axes[2],
-                            values=self.values, valid=self.valid, throws=self.throws,
-                            meta=json.dumps(self.meta))
-        return p
-
-    @classmethod
-    def load(cls, path: str | Path, expect_meta: dict[str, Any] | None = None) -> NominalTable:
-        """Read a table written by :meth:`save`; ``expect_meta`` entries must match.
-
-        Raises
-        ------
-        TableError
-            Unreadable file or differing model constants.
-        """
-        import json
-
-        try:
-            with np.load(Path(path)) as f:
-                t = cls((f["x0"], f["tau"], f["dx"]), f["values"], f["valid"], f["throws"],
-                        json.loads(str(f["meta"])))
-        except (OSError, KeyError, ValueError) as exc:
-            raise TableError(f"{path}: not a nominal table ({exc})") from None
-        for k, v in (expect_meta or {}).items():
-            if t.meta.get(k) != v:
-                raise TableError(f"{path}: built with {k} = {t.meta.get(k)!r}, expected {v!r}; "
-                                 "rebuild it")
-        return t
-
     @classmethod
     def from_lookup_table(cls, table: Any) -> NominalTable:
         """Adapt a :class:`castopt.lut.table.LookupTable` with axes ``x0, tau, dx`` and the
-        fields of :data:`FIELDS` plus ``throw`` (6: throw state relative to ``H``, and ``H``).
+        fields of :data:`FIELDS` plus ``throw`` (6: throw state relative to ``H``, and ``H``),
+        e.g. one of the ``planar_online`` adapter (``lut/planar_online.h5``).
+
+        Valid points are the table's successful ones; the model constants (``m``, ``g``,
+        ``y_ground``, ``u_max``, ``horizon``, ``h``) come from the root attributes
+        ``adapter_<name>`` (or ``<name>``).
 
         Raises
         ------
         TableError
-            Other axes or missing fields.
+            Other axes, missing fields, or an ``x0`` without a throw.
         """
         names = tuple(a.name for a in table.axes)
         if names != AXES:
@@ -160,7 +139,20 @@ class NominalTable:
         shape = table.grid_shape
         throw = np.asarray(table.data["throw"], float).reshape(*shape, 6)
         throws = np.array([_first_finite(throw[i]) for i in range(shape[0])])
-        meta = {k: table.attrs[k] for k in ("m", "g", "y_ground", "u_max") if k in table.attrs}
+        x0s = table.axes[0].array()
+        bad = [float(x0s[i]) for i in range(shape[0]) if not np.all(np.isfinite(throws[i]))]
+        if bad:
+            raise TableError(f"{getattr(table, 'path', 'table')}: no throw stored for x0 = {bad}")
+        meta: dict[str, Any] = {}
+        for k in META_KEYS:
+            for key in (f"adapter_{k}", k):
+                if key in table.attrs:
+                    meta[k] = float(table.attrs[key])
+                    break
+        attrs = getattr(table, "attrs", {})
+        meta.update({"lut_path": str(getattr(table, "path", "")),
+                     "lut_digest": str(attrs.get("digest", "")),
+                     "problem_digest": str(attrs.get("problem_digest", ""))})
         return cls(tuple(a.array() for a in table.axes), values, np.asarray(table.valid),
                    throws, meta)
 
@@ -216,6 +208,103 @@ def planar_throws(values: dict[str, dict[str, Any]], x0s: np.ndarray) -> np.ndar
     return np.array(rows)
 
 
+@dataclass
+class NominalColumn:
+    """The nominal flight of one throw and one ground target, sampled on the ``tau`` axis.
+
+    Attributes
+    ----------
+    u
+        Optimal constant tension from the throw [N] (NaN: no admissible tension).
+    t_land
+        Flight time of the nominal flight from the throw [s] (NaN without a tension).
+    reach
+        Distance of the nominal terminal point from the target [m].
+    rows
+        ``(n_tau, ROW_SIZE)`` table rows (NaN where not computed).
+    computed
+        ``(n_tau,)`` True where the row was computed (the flight has not landed by ``tau``).
+    valid
+        ``(n_tau,)`` computed, finite, and the flight reaches its target within ``reach_tol``.
+    """
+
+    u: float
+    t_land: float
+    reach: float
+    rows: np.ndarray
+    computed: np.ndarray
+    valid: np.ndarray
+
+
+def nominal_column(throw: np.ndarray, x0: float, dx: float, taus: np.ndarray, m: float,
+                   g: float, y_ground: float, u_max: float, horizon: float = 3.0,
+                   h: float = 2e-3, rdot_tol: float = 1e-6,
+                   reach_tol: float = 1e-3) -> NominalColumn:
+    """Rows of the nominal table for one throw and the ground target ``x0 + dx``, every ``tau``.
+
+    The nominal flight is advanced from one ``tau`` to the next with RK4 steps of at most
+    ``h`` (the rows depend on the whole ``tau`` axis, not only on their own ``tau``). This is
+    the one computation behind :func:`build_nominal_table` and the ``planar_online`` lookup-table
+    adapter (:mod:`castopt.lut.problems.planar_online`).
+
+    Parameters
+    ----------
+    throw
+        ``(6,)``: the throw state relative to ``H``, and ``H`` (a row of :func:`planar_throws`).
+    x0, dx
+        The aimed-at target and the target offset [m].
+    taus
+        Strictly increasing times since the throw [s].
+    m, g, y_ground, u_max, horizon, h, rdot_tol, reach_tol
+        As for :func:`build_nominal_table`.
+    """
+    taus = np.asarray(taus, dtype=float)
+    nt = taus.size
+    rows = np.full((nt, ok.ROW_SIZE), np.nan)
+    computed = np.zeros(nt, dtype=bool)
+    valid = np.zeros(nt, dtype=bool)
+    rel = np.asarray(throw, dtype=float)
+    H = rel[4:6]
+    xi0 = np.array([rel[0] + H[0], rel[1] + H[1], rel[2], rel[3]])
+    target = (float(x0 + dx), y_ground)
+    u, fl = optimal_tension(xi0, H, target, m, g, y_ground, u_max, horizon, h,
+                            rdot_tol=rdot_tol)
+    if not math.isfinite(u):
+        return NominalColumn(math.nan, math.nan, math.nan, rows, computed, valid)
+    t_land = float(fl[4])
+    reach = math.hypot(fl[0] - target[0], fl[1] - target[1])
+    end = np.empty(4)
+    sens = np.empty((3, 5))
+    nxt = np.empty(4)
+    xi = xi0.copy()
+    t = 0.0
+    for j, tau in enumerate(taus):
+        # advance the nominal flight to tau
+        span = tau - t
+        if span > 0:
+            steps = max(1, int(math.ceil(span / h - 1e-9)))
+            hh = span / steps
+            for _ in range(steps):
+                pt.rk4_step(xi, u, hh, H[0], H[1], m, g, nxt)
+                xi[:] = nxt
+            t = tau
+        if tau > t_land - 0.02 or xi[1] <= y_ground:
+            break
+        pt.flight_endpoint(xi, u, H[0], H[1], target[0], target[1], m, g, y_ground,
+                           horizon - tau, h, end, sens)
+        row = rows[j]
+        row[ok.ROW_U] = u
+        row[ok.ROW_XI:ok.ROW_XI + 4] = [xi[0] - H[0], xi[1] - H[1], xi[2], xi[3]]
+        row[ok.ROW_PF:ok.ROW_PF + 2] = end[0:2] - H
+        row[ok.ROW_A:ok.ROW_A + 8] = sens[0:2, 0:4].reshape(-1)
+        row[ok.ROW_B:ok.ROW_B + 2] = sens[0:2, 4]
+        row[ok.ROW_VF:ok.ROW_VF + 2] = end[2:4]
+        computed[j] = True
+        # only flights that reach their target are nominal solutions
+        valid[j] = bool(reach <= reach_tol and np.all(np.isfinite(row)))
+    return NominalColumn(float(u), t_land, float(reach), rows, computed, valid)
+
+
 def build_nominal_table(throws: np.ndarray, x0s: np.ndarray, taus: np.ndarray, dxs: np.ndarray,
                         m: float, g: float, y_ground: float, u_max: float,
                         horizon: float = 3.0, h: float = 2e-3,
@@ -245,46 +334,12 @@ def build_nominal_table(throws: np.ndarray, x0s: np.ndarray, taus: np.ndarray, d
     n0, nt, nd = len(x0s), len(taus), len(dxs)
     values = np.zeros((n0, nt, nd, ok.ROW_SIZE))
     valid = np.zeros((n0, nt, nd), dtype=bool)
-    end = np.empty(4)
-    sens = np.empty((3, 5))
-    nxt = np.empty(4)
     for i, x0 in enumerate(x0s):
-        rel = throws[i]
-        H = rel[4:6]
-        xi0 = np.array([rel[0] + H[0], rel[1] + H[1], rel[2], rel[3]])
         for k, dx in enumerate(dxs):
-            target = (float(x0 + dx), y_ground)
-            u, fl = optimal_tension(xi0, H, target, m, g, y_ground, u_max, horizon, h,
-                                    rdot_tol=rdot_tol)
-            if not math.isfinite(u):
-                continue
-            t_land = fl[4]
-            xi = xi0.copy()
-            t = 0.0
-            for j, tau in enumerate(taus):
-                # advance the nominal flight to tau
-                span = tau - t
-                if span > 0:
-                    steps = max(1, int(math.ceil(span / h - 1e-9)))
-                    hh = span / steps
-                    for _ in range(steps):
-                        pt.rk4_step(xi, u, hh, H[0], H[1], m, g, nxt)
-                        xi[:] = nxt
-                    t = tau
-                if tau > t_land - 0.02 or xi[1] <= y_ground:
-                    break
-                pt.flight_endpoint(xi, u, H[0], H[1], target[0], target[1], m, g, y_ground,
-                                   horizon - tau, h, end, sens)
-                row = values[i, j, k]
-                row[ok.ROW_U] = u
-                row[ok.ROW_XI:ok.ROW_XI + 4] = [xi[0] - H[0], xi[1] - H[1], xi[2], xi[3]]
-                row[ok.ROW_PF:ok.ROW_PF + 2] = end[0:2] - H
-                row[ok.ROW_A:ok.ROW_A + 8] = sens[0:2, 0:4].reshape(-1)
-                row[ok.ROW_B:ok.ROW_B + 2] = sens[0:2, 4]
-                row[ok.ROW_VF:ok.ROW_VF + 2] = end[2:4]
-                # only flights that reach their target are nominal solutions
-                reach = math.hypot(fl[0] - target[0], fl[1] - target[1]) <= reach_tol
-                valid[i, j, k] = bool(reach and np.all(np.isfinite(row)))
+            col = nominal_column(throws[i], float(x0), float(dx), taus, m, g, y_ground, u_max,
+                                 horizon, h, rdot_tol, reach_tol)
+            values[i, :, k] = np.where(col.computed[:, None], col.rows, 0.0)
+            valid[i, :, k] = col.valid
     meta = {"m": float(m), "g": float(g), "y_ground": float(y_ground), "u_max": float(u_max),
             "horizon": float(horizon), "h": float(h)}
     return NominalTable((np.asarray(x0s, float), np.asarray(taus, float),
@@ -292,43 +347,137 @@ def build_nominal_table(throws: np.ndarray, x0s: np.ndarray, taus: np.ndarray, d
                         valid.reshape(-1), throws, meta)
 
 
-#: Default grid of the closed-loop table (``castopt.online.default_table``).
-DEFAULT_GRID = {"x0": (1.4, 2.0, 7), "tau": (0.0, 1.2, 25), "dx": (-0.7, 0.3, 21)}
 
 
-def default_table(values: dict[str, dict[str, Any]], grid: dict[str, tuple] | None = None,
-                  cache: str | Path | None = None) -> NominalTable:
-    """The nominal table of a ``planar_manipulator`` problem (built, or read from ``cache``).
+# ---------------------------------------------------------------------- the controller's table
+#: Build spec of the controller's table (``lut/planar_online.toml``).
+SPEC_NAME = "planar_online"
 
-    The cache file is reused only when its model constants, throws and grid match.
+_LOG = logging.getLogger(__name__)
+
+
+def cache_dir() -> Path:
+    """Where tables built in-process are kept (``$CASTOPT_CACHE`` or ``~/.cache/castopt``)."""
+    return Path(os.environ.get("CASTOPT_CACHE", Path.home() / ".cache" / "castopt"))
+
+
+def online_spec(values: dict[str, dict[str, Any]],
+                grid: dict[str, tuple[float, float, int]] | None = None) -> Any:
+    """The build spec of the nominal table for a ``planar_manipulator`` problem.
+
+    ``lut/planar_online.toml`` with the problem parameters of ``values`` that the table
+    depends on (:func:`castopt.lut.problems.planar_online.table_overrides`) and, optionally,
+    other axes ``{name: (start, stop, num)}``.
+
+    Raises
+    ------
+    ParameterError
+        A bad grid or parameter.
     """
-    from castopt.models.planar_manipulator import PlanarManipulatorParams
+    from castopt.lut.problems.planar_online import SCENARIO_KEYS, table_overrides
+    from castopt.lut.spec import load_spec
 
-    grid = {**DEFAULT_GRID, **(grid or {})}
-    axes = {k: np.linspace(*v[:2], int(v[2])) for k, v in grid.items()}
-    params = PlanarManipulatorParams.from_mapping(values["model"])
-    u_max = float(values["steering"]["u_max"])
-    meta_expect = {"m": params.m3, "g": params.g, "y_ground": 0.0, "u_max": u_max}
-    key = _digest(values, grid)
-    if cache is not None and Path(cache).exists():
-        try:
-            t = NominalTable.load(cache, expect_meta={**meta_expect, "key": key})
-            return t
-        except TableError:
-            pass
-    throws = planar_throws(values, axes["x0"])
-    t = build_nominal_table(throws, axes["x0"], axes["tau"], axes["dx"], params.m3, params.g,
-                            0.0, u_max)
-    t.meta["key"] = key
-    if cache is not None:
-        t.save(cache)
+    overrides: dict[str, Any] = dict(table_overrides(values))
+    for axis, g in (grid or {}).items():
+        if axis not in AXES or len(g) != 3:
+            raise ParameterError(f"grid.{axis}", f"expected one of {list(AXES)} = "
+                                 "(start, stop, num)")
+        overrides.update({f"grid.{axis}.start": float(g[0]), f"grid.{axis}.stop": float(g[1]),
+                          f"grid.{axis}.num": int(g[2])})
+    spec = load_spec(SPEC_NAME, overrides)
+    got = spec.problem_file.values
+    differ = [f"{s}.{k}" for s, sec in values.items() for k, v in sec.items()
+              if f"{s}.{k}" not in SCENARIO_KEYS and got.get(s, {}).get(k) != v]
+    if differ:  # pragma: no cover - the overrides reproduce the values by construction
+        raise TableError(f"the table's problem does not reproduce the parameters {differ}")
+    return spec
+
+
+def load_nominal_table(path: str | Path, spec: Any, origin: str = "given") -> NominalTable:
+    """``LookupTable.load(path, expect=spec)`` -> :meth:`NominalTable.from_lookup_table`.
+
+    Raises
+    ------
+    TableError
+        Missing, damaged or incomplete file, or a digest differing from ``spec``'s (the
+        message names the differing problem parameters).
+    """
+    from castopt.lut.table import LookupTable
+
+    lt = LookupTable.load(path, expect=spec)
+    t = NominalTable.from_lookup_table(lt)
+    t.source = f"{origin}: {Path(path)} (digest {lt.attrs['digest'][:16]})"
+    t.meta["origin"] = origin
     return t
 
 
-def _digest(values: dict[str, dict[str, Any]], grid: dict[str, tuple]) -> str:
-    import hashlib
-    import json
+def resolve_table(values: dict[str, dict[str, Any]],
+                  grid: dict[str, tuple[float, float, int]] | None = None,
+                  cache: str | Path | None = None, build: bool = True) -> tuple[Path, Any, str]:
+    """Find (or build) the lookup table of the controller for ``values``.
 
-    keep = {s: values[s] for s in ("model", "swing", "throw", "steering", "sim") if s in values}
-    text = json.dumps({"values": keep, "grid": grid, "version": 2}, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    In order: the committed ``lut/planar_online.h5`` if its digest equals the spec's; the
+    cache file ``<cache>/planar_online-<digest>.h5``; else (``build``) the table is built in
+    this process through the same adapter (:func:`castopt.lut.build_table`) into that cache
+    file. Returns ``(path, spec, origin)`` with origin ``lut``, ``cache`` or
+    ``built_in_process``; the reason the committed table was not used is logged.
+
+    Raises
+    ------
+    TableError
+        No matching table and ``build`` is False.
+    """
+    from castopt.lut.build import build_table
+    from castopt.lut.spec import SPEC_DIR
+    from castopt.lut.table import LookupTable
+
+    spec = online_spec(values, grid)
+    digest = spec.digest()
+    committed = SPEC_DIR / f"{SPEC_NAME}.h5"
+    try:
+        LookupTable.load(committed, expect=spec)
+        return committed, spec, "lut"
+    except TableError as exc:
+        reason = str(exc)
+    root = Path(cache) if cache is not None else cache_dir()
+    cached = root / f"{SPEC_NAME}-{digest[:16]}.h5"
+    if cached.exists():
+        try:
+            LookupTable.load(cached, expect=spec)
+            return cached, spec, "cache"
+        except TableError as exc:
+            reason += f"; cache {cached} unusable ({exc})"
+    if not build:
+        raise TableError(f"no lookup table matches the problem: {reason}")
+    _LOG.warning("nominal table: %s -- building %s in-process through the %s adapter",
+                 reason, cached, SPEC_NAME)
+    root.mkdir(parents=True, exist_ok=True)
+    tmp = root / f".{cached.stem}.{os.getpid()}.building.h5"
+    build_table(spec, tmp, workers=0, progress=False, force=True,
+                command=f"castopt.online.table.resolve_table (in-process build, spec "
+                        f"{SPEC_NAME}, digest {digest[:16]})")
+    os.replace(tmp, cached)  # atomic: a concurrent reader sees a complete file or none
+    return cached, spec, "built_in_process"
+
+
+def default_table(values: dict[str, dict[str, Any]],
+                  grid: dict[str, tuple[float, float, int]] | None = None,
+                  cache: str | Path | None = None, path: str | Path | None = None) -> NominalTable:
+    """The nominal table of a ``planar_manipulator`` problem, from its lookup table.
+
+    Parameters
+    ----------
+    values
+        Validated problem values.
+    grid
+        Other axes ``{name: (start, stop, num)}`` than ``lut/planar_online.toml``'s.
+    cache
+        Directory of tables built in-process (default :func:`cache_dir`).
+    path
+        A table file to use: loaded with the digest check and never rebuilt (a table of other
+        parameters raises the digest-mismatch :class:`TableError`).
+    """
+    if path is not None:
+        return load_nominal_table(path, online_spec(values, grid), "given")
+    p, spec, origin = resolve_table(values, grid, cache)
+    return load_nominal_table(p, spec, origin)

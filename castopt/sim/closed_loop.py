@@ -381,6 +381,7 @@ class ClosedLoop:
             "tension_total_variation": tv, "slack_events": slack_events,
             "max_tension": float(np.nanmax(applied)) if np.any(np.isfinite(applied)) else 0.0,
             "controller_status": getattr(self.controller, "status", ""),
+            "controller_table": getattr(self.controller, "table_source", None),
             "controller_calls": calls, "decisions": len(getattr(self.controller, "history", [])),
             "controller_time": ctrl_time, "nan_holds": getattr(self.controller, "nan_holds", 0),
             "simulated_time": t_sim, "wall_time": wall, "cpu_time": cpu,

@@ -61,14 +61,15 @@ def sample_trials(n: int, seed: int = 0, x0_range: tuple[float, float] = (1.5, 1
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(overrides: dict[str, str], table_path: str) -> None:
-    from castopt.online.table import NominalTable
+def _init_worker(overrides: dict[str, str], table_path: str | None) -> None:
+    from castopt.online.table import default_table
     from castopt.problems import load_problem_file
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     pf = load_problem_file("planar_manipulator", overrides)
     _WORKER["values"] = pf.values
-    _WORKER["table"] = NominalTable.load(table_path)
+    # the lookup table, with the digest check against this problem (None: no variational)
+    _WORKER["table"] = default_table(pf.values, path=table_path) if table_path else None
 
 
 def run_trial(trial: dict[str, Any], controllers: tuple[str, ...] = CONTROLLERS,
@@ -79,7 +80,7 @@ def run_trial(trial: dict[str, Any], controllers: tuple[str, ...] = CONTROLLERS,
     from castopt.sim.closed_loop import Camera, ClosedLoop, TargetMotion, startup
 
     values = values or _WORKER["values"]
-    table = table or _WORKER["table"]
+    table = table or _WORKER.get("table")
     nominal = PlanarManipulatorParams.from_mapping(values["model"])
     P_ctrl = nominal.as_array()
     model = dict(values["model"])
@@ -119,15 +120,25 @@ def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
                    controllers: tuple[str, ...] = CONTROLLERS,
                    overrides: dict[str, str] | None = None, progress: bool = True,
                    table_path: str | None = None) -> dict[str, Any]:
-    """Run the study; returns ``{"rows": [...], "summary": {...}, "wall_time": s}``."""
-    from castopt.online.controllers import default_cache_path
-    from castopt.online.table import default_table
+    """Run the study; returns ``{"rows": [...], "summary": {...}, "wall_time": s}``.
+
+    The variational controller's table is ``table_path`` (a ``planar_online`` lookup table,
+    digest-checked against the problem) or the one :func:`castopt.online.table.resolve_table`
+    finds for it: ``lut/planar_online.h5``, a cached table, or one built in this process
+    before the workers start (``table_source`` of the result says which).
+    """
+    from castopt.online.table import resolve_table
     from castopt.problems import load_problem_file
 
     overrides = overrides or {}
     pf = load_problem_file("planar_manipulator", overrides)
-    path = str(table_path or default_cache_path())
-    default_table(pf.values, cache=path)  # build once, before the workers start
+    path, source = None, None
+    if "variational" in controllers:
+        if table_path is None:
+            found, _, origin = resolve_table(pf.values)  # built once, before the workers
+            path, source = str(found), origin
+        else:
+            path, source = str(table_path), "given"
     scen = sample_trials(trials, seed)
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
@@ -158,7 +169,8 @@ def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
     wall = time.perf_counter() - t0
     rows.sort(key=lambda r: (r["trial"], controllers.index(r["controller"])))
     return {"rows": rows, "summary": summarise(rows, controllers), "wall_time": wall,
-            "trials": trials, "seed": seed, "workers": workers}
+            "trials": trials, "seed": seed, "workers": workers,
+            "table_source": None if path is None else f"{source}: {path}"}
 
 
 def _run_batch(batch: list[dict[str, Any]], controllers: tuple[str, ...]) -> list[dict]:
