@@ -23,7 +23,10 @@ correction takes care of.
 :func:`build_nominal_table` computes a table with the numba kernels directly (no CasADi: the
 one-variable kernel's optimum agrees with the core NLP's to ~1e-7 N, see
 ``docs/planar-steering.md``); :meth:`NominalTable.from_lookup_table` reads one built by
-``castopt lut build`` whose axes and fields follow the same layout.
+``castopt lut build`` whose axes and fields follow the same layout — the ``planar_online``
+adapter (:mod:`castopt.lut.problems.planar_online`) runs the same :func:`nominal_column`.
+:func:`default_table` (the controller's default) loads ``lut/planar_online.h5`` with the digest
+check, or builds the table of other parameters in-process through that adapter into the cache.
 """
 
 from __future__ import annotations
