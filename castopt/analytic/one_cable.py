@@ -42,9 +42,12 @@ __all__ = [
 
 #: Arcs shorter than this fraction of ``tf`` are dropped (they only arise on branch boundaries).
 ZERO_ARC = 1e-12
-#: Largest number of crossings of x = 0 examined (reached only for energies ~3**200 times the
-#: target's, i.e. never for finite floats).
-MAX_CROSSINGS = 400
+#: Relative distance below which a state counts as on the braking curve: the least time jumps
+#: there (just beyond it the target is overshot), and rounding must not decide the branch.
+ROUNDING = 1e-12
+#: Largest number of crossings of x = 0 examined (about log3 of the ratio of crossing speeds to
+#: the braking speed: a few hundred at the ends of the float range).
+MAX_CROSSINGS = 2000
 
 
 @dataclass(frozen=True)
@@ -292,28 +295,36 @@ def _optimal_chain(
     at the origin, used by :func:`switching_curves`).
     """
     cv = math.sqrt(w0 * w0 + 2.0 * y0)
+    if V < cv <= V * (1.0 + ROUNDING):
+        cv = V  # on the braking curve (or the inward line v = V) up to rounding
+    if V < -w0 <= V * (1.0 + ROUNDING):
+        w0, cv = -V, max(cv, V)
     best: tuple[list[float], float, float] | None = None
     if side > 0:
         if y0 == 0.5 * V * V and w0 == 0.0:
             return [], 0.0, 0.0
         if w0 > 0.0 and cv <= V:
             best = ([], (V * V - cv * cv) / (2.0 * w0) + w0, 0.5 * (1.0 - V * V / (cv * cv)))
-        n = 2
+        n_min = 2
     else:
-        n = 1
-    worse = 0
-    while n <= MAX_CROSSINGS:
-        found = _solve_chain(n, w0, cv, V)
-        if found is not None:
-            if best is None or found[1] < best[1] * (1.0 - 1e-15):
-                best, worse = found, 0
-            else:
-                # the least time over n (same parity) has a single minimum: two worse in a row end
-                # the search (checked against 60 further n in the tests)
-                worse += 1
-                if worse >= 2:
-                    break
-        n += 2
+        n_min = 1
+    # far from the target each swing changes the crossing speed about threefold: start the
+    # search there; the least time over n (same parity) has a single minimum, so two worse
+    # values in a row end the search each way (checked against 40 further n in the tests)
+    n_est = int(abs(math.log(cv / V)) / math.log(3.0))
+    n0 = max(n_min, n_min + 2 * ((n_est - n_min) // 2))
+    for direction in (2, -2):
+        n, worse = (n0, 0) if direction > 0 else (n0 - 2, 0)
+        while n_min <= n <= MAX_CROSSINGS:
+            found = _solve_chain(n, w0, cv, V)
+            if found is not None:
+                if best is None or found[1] < best[1] * (1.0 - 1e-12):
+                    best, worse = found, 0
+                else:
+                    worse += 1
+                    if worse >= 2:
+                        break
+            n += direction
     if best is None:  # pragma: no cover - some n always reaches the target
         raise SolveError("no admissible number of crossings found", "no_chain")
     return best
@@ -525,16 +536,19 @@ def switching_curves(
         xout, vout = np.full(n, np.nan), np.full(n, np.nan)
         for i, c in enumerate(speeds):
             p = _entry_price(-side, float(c), V)
+            # keep a point only where the global optimum from it does switch there (pieces of
+            # other numbers of crossings, or of the direct approach, win elsewhere)
             if p > 0.0:
-                xin[i], vin[i] = side * c * c * p, -side * c
+                y = c * c * p
+                cs = _optimal_chain(side, y, -c, V)[0]
+                if cs and abs(cs[0] - c) <= 1e-9 * c:
+                    xin[i], vin[i] = side * y, -side * c
             elif p < -2.0:
                 w = c / (-p - 1.0)
                 y = 0.5 * (c * c - w * w)
-                if side > 0:  # keep only where going round beats the direct approach
-                    direct = _optimal_chain(1, y, w, V)
-                    if not direct[0]:
-                        continue
-                xout[i], vout[i] = side * y, side * w
+                cs = _optimal_chain(side, y, w, V)[0]
+                if cs and abs(cs[0] - c) <= 1e-9 * c:
+                    xout[i], vout[i] = side * y, side * w
         if side < 0:
             # the kink of the last half-swing at exit speed V: from x < 0, full tension up to
             # v = V then coasting, for every depth whose optimum still crosses only once
