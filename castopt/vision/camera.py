@@ -167,8 +167,10 @@ class CameraModel:
         pts = np.asarray(world_xy, dtype=float)
         flat = pts.reshape(-1, 2)
         obj = np.column_stack([flat, np.zeros(len(flat))])
-        rvec, _ = cv2.Rodrigues(self.R)
-        img, _ = cv2.projectPoints(obj, rvec, self.t, self.K, self.dist)
+        # transform to the camera frame here: the camera looks along -Z, so R is a rotation by
+        # nearly pi, where the rotation-vector form cv2.projectPoints wants loses precision
+        cam = obj @ np.asarray(self.R, dtype=float).T + np.asarray(self.t, dtype=float).reshape(3)
+        img, _ = cv2.projectPoints(cam, np.zeros(3), np.zeros(3), self.K, self.dist)
         return img.reshape(pts.shape)
 
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
