@@ -9,6 +9,7 @@ left out. The symmetry check runs the full global optimisation at every bearing.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -39,11 +40,65 @@ def radial_spread(solver: DavideMinTime, distance: float, height: float, bearing
             "relative_spread": float((arr.max() - arr.min()) / arr.mean()) if ok else None}
 
 
+TABLE = Path(__file__).resolve().parents[2] / "lut" / "davide.h5"
+
+
+def from_table(pf, path: Path = TABLE):
+    """Quick preview: the heat map interpolated from the DAVIDE lookup table.
+
+    The table (``castopt lut build davide --out lut/davide.h5``) stores the optimum at the optimal
+    throwing angle over distance x height; a query is rotated onto it. It is loaded with the
+    digest check against the problem file, so a stale table is refused, not drawn.
+    """
+    import matplotlib.pyplot as plt
+
+    from castopt.lut.table import LookupTable
+
+    table = LookupTable.load(path, expect=pf)
+    z = pf.values["targets"]["height"]
+    xs = np.linspace(-2.2, 2.2, 45)
+    tf = np.full((len(xs), len(xs)), np.nan)
+    for i, y in enumerate(xs):
+        for j, x in enumerate(xs):
+            entry = table.query((x, y, z))
+            if entry.ok:
+                tf[i, j] = float(entry["tf"])
+    d = np.linspace(1.0, 2.0, 41)
+    radial = []
+    for beta in (0.0, 1.0, 2.5, 4.0):
+        radial.append([float(table.query((r * math.cos(beta), r * math.sin(beta), z))["tf"])
+                       for r in d])
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    im = ax.pcolormesh(xs, xs, tf, shading="nearest", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="optimal tf [s]")
+    ax.set_aspect("equal")
+    ax.set_xlabel("target x [m]")
+    ax.set_ylabel("target y [m]")
+    ax.set_title(f"optimal tf at optimal α0 (z = {z:g} m), table range 1-2 m")
+    for beta, row in zip((0.0, 1.0, 2.5, 4.0), radial, strict=True):
+        bx.plot(d, row, label=f"bearing {beta:g} rad")
+    bx.set_xlabel("target distance [m]")
+    bx.set_ylabel("optimal tf [s]")
+    bx.set_title("tf against distance at 4 bearings (one stored bearing, rotated)")
+    bx.legend(fontsize=8)
+    fig.suptitle(f"DAVIDE (g = {pf.values['model']['g']:g} m/s²) [quick: interpolated from "
+                 f"{path.name}, multiple-shooting entries]")
+    fig.tight_layout()
+    fig.castopt_facts = {"table": str(path), "table_digest": table.attrs.get("digest"),
+                         "distance": d.tolist(), "tf_by_bearing": radial}
+    return fig
+
+
 def make(overrides: dict[str, str] | None = None, quick: bool = False):
-    """Heat map of optimal tf over the target grid plus tf(distance) by bearing."""
+    """Heat map of optimal tf over the target grid plus tf(distance) by bearing.
+
+    ``quick``: interpolated from the DAVIDE lookup table (:func:`from_table`) instead of solved.
+    """
     import matplotlib.pyplot as plt
 
     pf = load_problem_file("davide_3d", overrides)
+    if quick:
+        return from_table(pf)
     solver = DavideMinTime.from_file(pf)
     tg = pf.values["targets"]
     n = 3 if quick else tg["grid_points"]

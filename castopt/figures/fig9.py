@@ -22,7 +22,7 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
     pf = load_problem_file("davide_3d", overrides)
     solver = DavideMinTime.from_file(pf)
     tg = pf.values["targets"]
-    n = 6 if quick else 48
+    n = 12 if quick else 48
     fig, ax = plt.subplots(figsize=(7, 4.2))
     facts: dict[str, object] = {"g": solver.geom.g, "sweep_points": n, "distances": {}}
     for d in tg["distances"]:
@@ -47,7 +47,9 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
     ax.set_ylabel("optimal tf [s]")
     ax.set_xlim(0, 2 * math.pi)
     ax.set_title(f"DAVIDE: optimal tf vs throwing angle (g = {solver.geom.g:g} m/s², "
-                 f"u ∈ [0, {solver.geom.u_max:g}] N){' [quick]' if quick else ''}")
+                 f"u ∈ [0, {solver.geom.u_max:g}] N)"
+                 + ("\n[quick: 12 seeded angles, no continuation, local optima and failed "
+                    "angles show]" if quick else ""), fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.castopt_facts = facts
