@@ -18,14 +18,15 @@ def draw(result: Any, title: str = "") -> Figure:
     x = np.concatenate([log["startup_x"], log["x"]])
     for i, lab in enumerate(("q1 [rad]", "q2 [rad]", "q3 [m]")):
         axs[0].plot(t, x[:, i], label=lab)
-    axs[0].axvline(result.summary["t_throw"], color="k", lw=0.5)
+    axs[0].axvline(result.summary["t_throw"], color="k", lw=0.5, ls="--", label="throw")
+    axs[0].set_xlabel("t [s] (startup swing, then flight)")
     axs[0].legend(fontsize=8)
     axs[0].set_title("(a) joint variables")
     axs[1].plot(log["t"], log["f3"], label="tether force f3 [N]")
     axs[1].plot(log["t"], np.where(log["brake"] == 1, np.nan, log["f3_requested"]), ":",
                 label="commanded tension [N]")
     axs[1].plot(log["t"], log["tau1"], lw=0.8, label="tau1 [N m]")
-    axs[1].set_xlabel("t [s]")
+    axs[1].set_xlabel("t [s] (flight only)")
     axs[1].legend(fontsize=8)
     axs[1].set_title("(b) control")
     axs[2].plot(log["ee"][:, 0], log["ee"][:, 1], label="end-effector")
