@@ -39,6 +39,10 @@ def propagate(x: float, v: float, level: float, d: float, m: float) -> tuple[flo
             tc = (w + math.sqrt(w * w + 2.0 * a * y)) / a  # the root of y(t) = 0 with t > 0
         if tc >= d:
             return x + v * d - 0.5 * s * a * d * d, v - s * a * d
+        if x == 0.0 and a > 0.0:  # from the origin full tension is periodic (period 4 w / a):
+            d = math.fmod(d, 2.0 * tc)  # skip whole periods (slow speeds bounce many times)
+            if tc >= d:
+                return x + v * d - 0.5 * s * a * d * d, v - s * a * d
         v = s * (w - a * tc)
         x = 0.0
         d -= tc
