@@ -220,30 +220,26 @@ def enrich_at_phase_boundaries(
     lo, hi = problem.u_bounds
     levels, phases, durs, origin = [], [], [], []
     n = len(st.phases)
+
+    def add(level: np.ndarray, phase: int, duration: float, source: int) -> None:
+        levels.append(level)
+        phases.append(phase)
+        durs.append(duration)
+        origin.append(source)
+
+    def add_candidates(a: int, k: int) -> None:
+        for j in range(problem.nu):  # arc a's levels with control j at its other bound
+            lv = st.levels[a].copy()
+            lv[j] = hi[j] if lv[j] == lo[j] else lo[j]
+            add(lv, k, 0.0, -1)
+
     for a in range(n):
         k = int(st.phases[a])
-        first_of_phase = a == 0 or int(st.phases[a - 1]) != k
-        last_of_phase = a + 1 == n or int(st.phases[a + 1]) != k
-        if first_of_phase and a > 0:
-            for j in range(problem.nu):
-                lv = st.levels[a].copy()
-                lv[j] = hi[j] if lv[j] == lo[j] else lo[j]
-                levels.append(lv)
-                phases.append(k)
-                durs.append(0.0)
-                origin.append(-1)
-        levels.append(st.levels[a])
-        phases.append(k)
-        durs.append(st.durations[a])
-        origin.append(a)
-        if last_of_phase and a + 1 < n:
-            for j in range(problem.nu):
-                lv = st.levels[a].copy()
-                lv[j] = hi[j] if lv[j] == lo[j] else lo[j]
-                levels.append(lv)
-                phases.append(k)
-                durs.append(0.0)
-                origin.append(-1)
+        if a > 0 and int(st.phases[a - 1]) != k:  # first arc of a phase after a boundary
+            add_candidates(a, k)
+        add(st.levels[a], k, float(st.durations[a]), a)
+        if a + 1 < n and int(st.phases[a + 1]) != k:  # last arc before a boundary
+            add_candidates(a, k)
     return (ArcStructure(np.array(levels), np.array(phases, dtype=int), np.array(durs),
                          st.bang_bang, st.reason), np.array(origin, dtype=int))
 
