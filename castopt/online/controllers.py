@@ -50,6 +50,16 @@ class StepRecord:
     extra: tuple[float, ...] = ()
 
 
+_STATUS_WORDS = (
+    (ok.ST_NO_ENTRY, "no_valid_entry_fallback"),
+    (ok.ST_CONVERGED, "refined_converged"),
+    (ok.ST_BUDGET, "refined_budget_ended"),
+    (ok.ST_CLIPPED, "at_bound"),
+    (ok.ST_NONFINITE, "nonfinite_kept_last"),
+    (ok.ST_FLIGHT_FAIL, "flight_not_evaluable"),
+)
+
+
 def status_words(bits: int) -> str:
     """Readable status of :func:`castopt.core.online.variational_step` bits."""
     words = []
@@ -57,18 +67,7 @@ def status_words(bits: int) -> str:
         words.append("outside_table_bounded_solve_from_nearest_entry")
     elif bits & ok.ST_TABLE:
         words.append("table")
-    if bits & ok.ST_NO_ENTRY:
-        words.append("no_valid_entry_fallback")
-    if bits & ok.ST_CONVERGED:
-        words.append("refined_converged")
-    if bits & ok.ST_BUDGET:
-        words.append("refined_budget_ended")
-    if bits & ok.ST_CLIPPED:
-        words.append("at_bound")
-    if bits & ok.ST_NONFINITE:
-        words.append("nonfinite_kept_last")
-    if bits & ok.ST_FLIGHT_FAIL:
-        words.append("flight_not_evaluable")
+    words += [word for bit, word in _STATUS_WORDS if bits & bit]
     return "+".join(words) or "none"
 
 
