@@ -42,19 +42,17 @@ def _now(ts: np.ndarray) -> float:
 
 
 @jit
-def compiled_loop(axes, offsets, sizes, values, valid, qs, xis, Hs, nHs, targets, m, g,
-                  h, u_max, budget, n_calls, times, us, out, work, row, qc, wi, wf, dxi):
+def compiled_loop(tab_f, tab_i, qs, xis, Hs, nHs, targets, n_calls, times, us, work, work_i):
     ts = np.zeros(2, dtype=np.int64)
     n = qs.shape[0]
     for k in range(n_calls):
         i = k % n
         t0 = _now(ts)
-        ok.variational_step(axes, offsets, sizes, values, valid, qs[i], xis[i], Hs[i, 0],
-                            Hs[i, 1], nHs[i, 0], nHs[i, 1], targets[i, 0], targets[i, 1], m, g,
-                            0.0, 2.0, h, u_max, 0.3, budget, 600, 1e-7, out, work, row, qc,
-                            wi, wf, dxi)
+        ok.variational_step(tab_f, tab_i, xis[i, 0], xis[i, 1], xis[i, 2], xis[i, 3], qs[i, 0],
+                            qs[i, 1], Hs[i, 0], Hs[i, 1], nHs[i, 0], nHs[i, 1], targets[i, 0],
+                            targets[i, 1], 0.3, work, work_i)
         times[k] = _now(ts) - t0
-        us[k] = out[0]
+        us[k] = work[ok.W_OUT]
 
 
 def _cases(table, n, rng):
@@ -95,7 +93,7 @@ def _miss(xi, H, u, target, m, g):
     return math.hypot(end[0] - target[0], end[1] - target[1])
 
 
-def main(quick: bool = False) -> None:
+def main(quick: bool = False, controller: dict | None = None) -> None:
     pf = load_problem_file("planar_manipulator", {})
     v = pf.values
     table = default_table(v, cache=default_cache_path())
@@ -106,28 +104,32 @@ def main(quick: bool = False) -> None:
     rng = np.random.default_rng(0)
     n_cases = 200 if quick else 1000
     cases = _cases(table, n_cases, rng)
-    ctrl = VariationalController(P, table, u_max)
-    ctrl.t_throw = 0.0
+    ctrl = VariationalController(P, table, u_max, **(controller or {}))
     res = ResolveController(P, u_max)
-    # prepare every case's query arrays once
-    qs = np.empty((n_cases, 3))
+    # every case's arguments prepared once (plain floats, contiguous float64 states)
+    args_py = [(c["tau"], tuple(float(v) for v in c["xi"]), float(c["H"][0]),
+                float(c["H"][1]), float(c["target"][0]), float(c["target"][1]))
+               for c in cases]
+    throws = [(float(c["x0"]), (float(c["H"][0]), float(c["H"][1]))) for c in cases]
+    qs = np.array([[c["x0"], c["tau"]] for c in cases])
     xis = np.array([c["xi"] for c in cases])
     Hs = np.array([c["H"] for c in cases])
-    nHs = np.empty((n_cases, 2))
+    nHs = Hs.copy()
     targets = np.array([c["target"] for c in cases])
-    for i, c in enumerate(cases):
-        qs[i] = [c["x0"], c["tau"], c["target"][0] - c["x0"]]
-        nHs[i] = c["H"]
     u_var = np.empty(n_cases)
     u_res = np.empty(n_cases)
+    bits_var = np.empty(n_cases, dtype=np.int64)
+    steps_var = np.empty(n_cases)
     t_res = []
     status_res = []
-    for i, c in enumerate(cases):
-        ctrl.x0_hat, ctrl.H_nom = c["x0"], c["H"]
-        u_var[i], _ = ctrl.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
+    for i in range(n_cases):
+        ctrl.set_throw(0.0, *throws[i])
+        u, bits_var[i] = ctrl.solve(*args_py[i])
+        u_var[i] = u
+        steps_var[i] = ctrl.out[8]
         res.tf_last = math.nan
         t0 = time.perf_counter()
-        u_res[i], st = res.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
+        u_res[i], st = res.solve(*args_py[i])
         t_res.append(time.perf_counter() - t0)
         status_res.append(st)
     miss_v = np.array([_miss(c["xi"], c["H"], u, c["target"], m, g)
@@ -136,26 +138,28 @@ def main(quick: bool = False) -> None:
                        for c, u in zip(cases, u_res, strict=True)])
     diff = np.abs(miss_v - miss_r)
     within = float(np.mean(diff <= 1e-3))
-    # latency from Python
+    not_worse = float(np.mean(miss_v <= miss_r + 1e-3))
+    beyond = diff > 1e-3
+    converged = float(np.mean((bits_var & ok.ST_CONVERGED) != 0))
+    # latency from Python: the controller's solve, timed around each call
     n_calls = 10000 if quick else 20000
+    solve = ctrl.solve
     for i in range(200):  # warm-up
-        c = cases[i % n_cases]
-        ctrl.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
-    t_py = []
+        solve(*args_py[i % n_cases])
+    t_py = np.empty(n_calls)
+    clock = time.perf_counter
     for k in range(n_calls):
-        c = cases[k % n_cases]
-        ctrl.x0_hat, ctrl.H_nom = c["x0"], c["H"]
-        t0 = time.perf_counter()
-        ctrl.solve(c["tau"], c["xi"], c["H"][0], c["H"][1], *c["target"])
-        t_py.append(time.perf_counter() - t0)
+        i = k % n_cases
+        ctrl.set_throw(0.0, *throws[i])
+        a = args_py[i]
+        t0 = clock()
+        solve(*a)
+        t_py[k] = clock() - t0
     # latency inside a compiled loop
-    t = table
     times = np.empty(n_calls)
     us = np.empty(n_calls)
-    args = (t.axes_flat, t.offsets, t.sizes, t.values, t.valid, qs, xis, Hs, nHs, targets, m, g,
-            ctrl.h, u_max, ctrl.budget_steps)
-    work = (np.empty(12), np.empty((9, ok.NL)), np.empty(ok.ROW_SIZE), np.empty(3),
-            np.zeros(3, dtype=np.int64), np.zeros(3), np.empty(4))
+    args = (ctrl.tab_f, ctrl.tab_i, qs, xis, Hs, nHs, targets)
+    work = (np.empty(ok.WORK_SIZE), np.zeros(3, dtype=np.int64))
     compiled_loop(*args, 100, times, us, *work)
     compiled_loop(*args, n_calls, times, us, *work)
     d_py = distribution([1e6 * x for x in t_py])
@@ -181,8 +185,13 @@ Distribution of |miss difference| [mm]: median {d_diff['median']:.3g}, p99 {d_di
 max {d_diff['max']:.3g}. Variational miss [mm]: median {d_mv['median']:.3g}, p90 {d_mv['p90']:.3g},
 p99 {d_mv['p99']:.3g}, max {d_mv['max']:.3g}. Re-solve miss [mm]: median {d_mr['median']:.3g},
 p99 {d_mr['p99']:.3g}, max {d_mr['max']:.3g}. Re-solve statuses: {sorted(set(status_res))}.
-Largest tension difference {np.max(np.abs(u_var - u_res)):.3g} N. Refinement budget
-{ctrl.budget_steps} RK4 steps of {ctrl.h * 1e3:g} ms.
+Largest tension difference {np.max(np.abs(u_var - u_res)):.3g} N. The variational miss is at most
+1 mm larger than the re-solve's on {100 * not_worse:.2f}% of the cases; of the
+{int(beyond.sum())} cases differing by more than 1 mm, the variational miss is the smaller in
+{int(np.sum(beyond & (miss_v < miss_r)))} (the re-solve's IPOPT ends in another local optimum).
+Refinement: budget {ctrl.budget_steps} RK4 steps of {ctrl.h * 1e3:g} ms, tolerance
+{ctrl.tol_x * 1e3:g} mm on the terminal point; converged on {100 * converged:.1f}% of the cases,
+RK4 steps spent: mean {np.mean(steps_var):.1f}, p99 {np.quantile(steps_var, 0.99):.0f}.
 """
     write_results("online", "Online step: variational (table + correction + Newton) vs CasADi "
                   "re-solve", ["way", "calls", "median [us]", "p99 [us]", "max [us]",
@@ -190,6 +199,9 @@ Largest tension difference {np.max(np.abs(u_var - u_res)):.3g} N. Refinement bud
                   {"python": d_py, "compiled": d_c, "resolve": d_r,
                    "miss_diff_mm": d_diff, "within_1mm_fraction": within,
                    "ratio_python": ratio, "miss_variational_mm": d_mv,
-                   "miss_resolve_mm": d_mr}, notes)
+                   "miss_resolve_mm": d_mr, "not_worse_fraction": not_worse,
+                   "converged_fraction": converged, "budget_steps": ctrl.budget_steps,
+                   "h": ctrl.h, "tol_x": ctrl.tol_x,
+                   "rk4_steps": distribution(list(steps_var))}, notes)
     print(notes)
     print(rows)

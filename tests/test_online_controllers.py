@@ -130,12 +130,11 @@ def test_tension_always_within_bounds_and_finite(q1, q2, q3, w, tx, ty, t, u_pre
 @given(xi=st.tuples(finite, finite, finite, finite), tx=finite, ty=finite,
        t=st.floats(-10, 10), q=st.tuples(finite, finite, finite))
 def test_kernel_step_within_bounds_for_any_finite_input(xi, tx, ty, t, q):
-    c = _controller(budget_steps=300, outside_budget_steps=300)
-    c.q[:] = q
-    out = np.empty(12)
-    bits = ok.variational_step(
-        TABLE.axes_flat, TABLE.offsets, TABLE.sizes, TABLE.values, TABLE.valid, c.q,
-        np.array(xi, float), H[0], H[1], H[0], H[1], tx, ty, M, G, 0.0, 2.0, 4e-3, U_MAX, 0.3,
-        300, 300, 1e-7, out, c.work, c.row, c.qc, c.wi, c.wf, c.dxi)
+    c = _controller(budget_steps=300, outside_budget_steps=300, h=4e-3)
+    # the query (x0, tau, dx) = q: dx = tx - hx + nhx - x0
+    nhx = q[2] + q[0] - tx + H[0]
+    bits = ok.variational_step(c.tab_f, c.tab_i, *xi, q[0], q[1], H[0], H[1], nhx, H[1], tx, ty,
+                               0.3, c.work, c.work_i)
+    out = c.out
     assert math.isfinite(out[0]) and 0.0 <= out[0] <= U_MAX
     assert bits > 0

@@ -17,8 +17,8 @@ M, G = 0.084, 9.81
 
 
 def _flight(u, target=(1.8, 0.0), h=2e-3, xi=XI):
-    out, work = np.empty(9), np.empty((9, ok.NL))
-    code = ok.flight_u(xi, u, H[0], H[1], target[0], target[1], M, G, 0.0, 3.0, h, out, work)
+    out = np.empty(9)
+    code = ok.flight_u(xi, u, H[0], H[1], target[0], target[1], M, G, 0.0, 3.0, h, out)
     return code, out
 
 
@@ -53,21 +53,21 @@ def test_free_flight_lands_at_the_ballistic_point():
 
 
 def test_gauss_newton_reaches_a_reachable_ground_target_and_respects_bounds():
-    out, work = np.empty(9), np.empty((9, ok.NL))
+    out = np.empty(9)
     u, it, steps, conv = ok.gauss_newton(XI, 0.0, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0, 2e-3,
-                                         2.0, 100000, 1e-12, out, work)
+                                         2.0, 100000, 1e-12, out)
     assert conv == 1 and 0.0 < u < 2.0
     assert math.hypot(out[0] - 1.8, out[1]) < 1e-8
     # an unreachable (too close) target: the optimum sits on the upper bound
     u2, *_ = ok.gauss_newton(XI, 0.1, H[0], H[1], 1.0, 0.0, M, G, 0.0, 3.0, 2e-3, 0.3, 100000,
-                             1e-12, out, work)
+                             1e-12, out)
     assert u2 == pytest.approx(0.3)
 
 
 def test_invalid_start_reports_failure_not_nan_tension():
-    out, work = np.empty(9), np.empty((9, ok.NL))
+    out = np.empty(9)
     code = ok.flight_u(np.array([H[0], H[1], 1.0, 0.0]), 0.2, H[0], H[1], 1.8, 0.0, M, G, 0.0,
-                       3.0, 2e-3, out, work)
+                       3.0, 2e-3, out)
     assert code == -1 and np.all(np.isnan(out))
 
 
@@ -90,10 +90,10 @@ def test_variational_correction_is_exact_for_a_linear_terminal_map():
 def test_kernels_run_without_jit_in_a_subprocess():
     code = ("import numpy as np\n"
             "from castopt.core import online as ok\n"
-            "out, work = np.empty(9), np.empty((9, ok.NL))\n"
+            "out = np.empty(9)\n"
             "xi = np.array([0.4726, 1.0042, 2.7632, 1.8904])\n"
             "u, it, s, c = ok.gauss_newton(xi, 0.2, 0.1931, 1.4127, 1.8, 0.0, 0.084, 9.81, 0.0,"
-            " 3.0, 0.02, 2.0, 100000, 1e-10, out, work)\n"
+            " 3.0, 0.02, 2.0, 100000, 1e-10, out)\n"
             "row = np.zeros(ok.ROW_SIZE); row[ok.ROW_B] = 1.0\n"
             "v = ok.variational_correction(row, np.zeros(4), 0.1, 0.0, 2.0)\n"
             "assert c == 1 and abs(out[0] - 1.8) < 1e-6 and abs(v - 0.1) < 1e-12\n"
@@ -103,3 +103,24 @@ def test_kernels_run_without_jit_in_a_subprocess():
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert "ok" in r.stdout
+
+
+@pytest.mark.parametrize("u", [0.1, 0.4, 1.0])
+def test_controller_step_size_is_accurate_against_a_fine_reference(u):
+    # the controller's refinement flights use 32 ms RK4 steps; events are located on the exact
+    # RK4 sub-step, so the terminal point stays within a few micrometres of a 0.5 ms flight
+    _, coarse = _flight(u, h=0.032)
+    _, fine = _flight(u, h=5e-4)
+    assert math.hypot(coarse[0] - fine[0], coarse[1] - fine[1]) < 1e-5
+    np.testing.assert_allclose(coarse[2:4], fine[2:4], rtol=1e-3, atol=1e-6)
+
+
+def test_gauss_newton_tolerance_is_on_the_terminal_point():
+    out = np.empty(9)
+    for tol in (1e-3, 1e-6):
+        u, _, _, conv = ok.gauss_newton(XI, 0.0, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0, 2e-3,
+                                        2.0, 100000, tol, out)
+        assert conv == 1
+        _, fl = _flight(u)
+        # the last (unverified) step moved the point by < tol; its error is second order
+        assert math.hypot(fl[0] - 1.8, fl[1]) < tol

@@ -8,6 +8,7 @@ in-process through the same adapter; a table of other parameters is refused when
 import numpy as np
 import pytest
 
+from castopt.core import online as ok
 from castopt.core.online import ROW_A
 from castopt.errors import TableError
 from castopt.lut import LookupTable, build_table, load_spec
@@ -58,11 +59,9 @@ def _assert_same(a: NominalTable, b: NominalTable) -> None:
     np.testing.assert_allclose(a.throws, b.throws, rtol=1e-10, atol=1e-12)
     # tension, state and end point: the same up to rounding
     np.testing.assert_allclose(va[:, :ROW_A], vb[:, :ROW_A], rtol=1e-9, atol=1e-10)
-    # sensitivities of the end point: where the end point changes its kind (closest approach /
-    # ground contact) within rounding of the state they jump; those rows (under 10% on the
-    # default grid) are not reproducible across builds, the others are
-    close = np.all(np.isclose(va[:, ROW_A:], vb[:, ROW_A:], rtol=1e-6, atol=1e-9), axis=1)
-    assert close.mean() >= 0.9, f"{(~close).sum()} of {close.size} rows differ"
+    # sensitivities of the end point, across the terminal velocity: smooth (the same whether
+    # the closest approach or the ground contact ends the nominal flight), so every row agrees
+    np.testing.assert_allclose(va[:, ROW_A:], vb[:, ROW_A:], rtol=1e-6, atol=1e-9)
     for k in ("m", "g", "y_ground", "u_max", "horizon", "h"):
         assert a.meta[k] == b.meta[k], k
 
@@ -131,3 +130,16 @@ def test_no_matching_table_builds_in_process_then_reuses_the_cache(tmp_path, mon
     assert light.meta["origin"] == "built_in_process" and light.meta["m"] == PARAMS.m3
     both = t.valid & light.valid
     assert both.any() and not np.array_equal(t.values[both], light.values[both])
+
+
+def test_committed_rows_carry_sensitivities_across_the_terminal_velocity():
+    t = NominalTable.from_lookup_table(LookupTable.load(COMMITTED,
+                                                        expect=load_spec("planar_online")))
+    rows = t.values[t.valid]
+    v = rows[:, ok.ROW_VF:ok.ROW_VF + 2]
+    b = rows[:, ok.ROW_B:ok.ROW_B + 2]
+    A = rows[:, ok.ROW_A:ok.ROW_A + 8].reshape(-1, 2, 4)
+    scale = np.linalg.norm(v, axis=1)
+    assert np.all(np.abs(np.sum(b * v, axis=1)) <= 1e-12 * scale * (1 + np.abs(b).sum(axis=1)))
+    assert np.all(np.abs(np.einsum("ni,nij->nj", v, A)) <= 1e-11 * scale[:, None]
+                  * (1 + np.abs(A).sum(axis=(1, 2)))[:, None])

@@ -14,14 +14,16 @@ derivative is ``d pf/du = s + v d tf/du`` with ``d tf/du = -(s . v + (p - p_t) .
 The variational step (:func:`variational_step`) is the paper's "nominal constant tension from the
 lookup table plus a small variation": the table row interpolated at the query holds the nominal
 tension ``u0``, the nominal state ``xi0`` (relative to its departure point), the nominal terminal
-point ``pf0``, its sensitivities ``A = d pf / d xi`` (2 x 4), ``b = d pf / d u`` and the terminal
+point ``pf0``, its sensitivities ``A = d pf / d xi`` (2 x 4), ``b = d pf / d u`` (their parts
+across the terminal velocity, see :func:`castopt.online.table.nominal_column`) and the terminal
 velocity ``vf``. The local problem
 
     min over (du, dt)  | pf0 + A dxi + b du + vf dt - p_t |^2,   0 <= u0 + du <= u_max
 
 is convex (a least-squares problem in two variables, one of them bounded); its solution is
 closed-form: project ``vf`` out, ``du = -(r' . b') / |b'|^2``, clip. Then Gauss-Newton steps on the
-exact flight model refine ``u`` while the budget of RK4 steps lasts.
+exact flight model refine ``u`` while the budget of RK4 steps lasts (:func:`gauss_newton`; the
+flight is :func:`flight_u`, about 2 us for a 0.7 s flight with 32 ms steps).
 """
 
 from __future__ import annotations
@@ -36,8 +38,13 @@ from castopt.core.jit import jit
 #: Layout of a nominal-table row (see :mod:`castopt.online.table`).
 ROW_U, ROW_XI, ROW_PF, ROW_A, ROW_B, ROW_VF = 0, 1, 5, 7, 15, 17
 ROW_SIZE = 19
-#: Size of the lean augmented flight state (state + d state / d u).
-NL = 8
+#: Layout of the ``cfg`` array of :func:`variational_step` (built by :func:`make_cfg`).
+CFG_M, CFG_G, CFG_Y_GROUND, CFG_HORIZON, CFG_H, CFG_U_MAX = 0, 1, 2, 3, 4, 5
+CFG_BUDGET, CFG_OUTSIDE_BUDGET, CFG_TOL_X = 6, 7, 8
+CFG_SIZE = 9
+#: Layout of the float work array of :func:`variational_step`.
+W_OUT, W_ROW, W_Q, W_QC, W_INTERP, W_DXI, W_FLIGHT, W_XI = 0, 12, 31, 34, 37, 40, 44, 53
+WORK_SIZE = 57
 
 #: ``flight_u`` end codes (same meaning as :mod:`castopt.core.planar_tether`'s ``END_*``).
 END_INTERIOR, END_GROUND, END_HORIZON, END_START = 0, 1, 2, 3
@@ -54,79 +61,111 @@ ST_FLIGHT_FAIL = 128  # the flight could not be evaluated (start at H, below gro
 
 
 @jit
-def _rhs_u(z: np.ndarray, u: float, hx: float, hy: float, m: float, g: float,
-           out: np.ndarray) -> None:
-    dx, dy = z[0] - hx, z[1] - hy
+def _rhs(z: tuple, u: float, hx: float, hy: float, m: float, g: float) -> tuple:
+    """Time derivative of ``(x, y, xd, yd, s_x, s_y, s_xd, s_yd)``, ``s = d state / d u``."""
+    x, y, vx, vy, sx, sy, svx, svy = z
+    dx, dy = x - hx, y - hy
     r = math.sqrt(dx * dx + dy * dy)
     nx, ny = dx / r, dy / r
     k = u / (m * r)
-    out[0] = z[2]
-    out[1] = z[3]
-    out[2] = -k * dx
-    out[3] = -g - k * dy
-    out[4] = z[6]
-    out[5] = z[7]
-    out[6] = -k * (1.0 - nx * nx) * z[4] + k * nx * ny * z[5] - nx / m
-    out[7] = k * nx * ny * z[4] - k * (1.0 - ny * ny) * z[5] - ny / m
+    kxy = k * nx * ny
+    return (vx, vy, -k * dx, -g - k * dy, svx, svy,
+            -k * (1.0 - nx * nx) * sx + kxy * sy - nx / m,
+            kxy * sx - k * (1.0 - ny * ny) * sy - ny / m)
 
 
 @jit
-def rk4_u(z: np.ndarray, u: float, h: float, hx: float, hy: float, m: float, g: float,
-          out: np.ndarray, work: np.ndarray) -> None:
-    """One RK4 step of length ``h`` of (state, d state/du) from ``z`` into ``out``.
+def _axpy(z: tuple, a: float, k: tuple) -> tuple:
+    return (z[0] + a * k[0], z[1] + a * k[1], z[2] + a * k[2], z[3] + a * k[3],
+            z[4] + a * k[4], z[5] + a * k[5], z[6] + a * k[6], z[7] + a * k[7])
 
-    ``work`` is a (5, 8) array.
+
+@jit
+def _rk4(z: tuple, k1: tuple, h: float, u: float, hx: float, hy: float, m: float,
+         g: float) -> tuple:
+    """One RK4 step of length ``h`` from ``z`` whose derivative ``k1`` is already known."""
+    k2 = _rhs(_axpy(z, 0.5 * h, k1), u, hx, hy, m, g)
+    k3 = _rhs(_axpy(z, 0.5 * h, k2), u, hx, hy, m, g)
+    k4 = _rhs(_axpy(z, h, k3), u, hx, hy, m, g)
+    c = h / 6.0
+    return (z[0] + c * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+            z[1] + c * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+            z[2] + c * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+            z[3] + c * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]),
+            z[4] + c * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4]),
+            z[5] + c * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5]),
+            z[6] + c * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6]),
+            z[7] + c * (k1[7] + 2.0 * (k2[7] + k3[7]) + k4[7]))
+
+
+@jit
+def _event(kind: int, z: tuple, k: tuple, tx: float, ty: float, y_ground: float) -> tuple:
+    """Event function and its time derivative: ``phi = (p - p_t) . v`` (kind 0, closest
+    approach) or ``y - y_ground`` (kind 1, ground contact)."""
+    if kind == 0:
+        rx, ry = z[0] - tx, z[1] - ty
+        return rx * z[2] + ry * z[3], z[2] * z[2] + z[3] * z[3] + rx * k[2] + ry * k[3]
+    return z[1] - y_ground, z[3]
+
+
+@jit
+def _locate(kind: int, z: tuple, k1: tuple, zn: tuple, kn: tuple, hh: float, u: float,
+            hx: float, hy: float, m: float, g: float, tx: float, ty: float,
+            y_ground: float) -> tuple:
+    """Sub-step length in ``(0, hh]`` where the event function changes sign, and the state there.
+
+    The root of the step's cubic Hermite interpolant of the event function (values and
+    derivatives at both ends; error O(h^4)) is the first guess; safeguarded Newton steps on the
+    exact RK4 sub-step from ``z`` then converge in one or two sub-steps (the root is that of the
+    RK4 sub-step map, the same definition as :func:`castopt.core.planar_tether.flight_endpoint`).
     """
-    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
-    _rhs_u(z, u, hx, hy, m, g, k1)
-    for i in range(NL):
-        tmp[i] = z[i] + 0.5 * h * k1[i]
-    _rhs_u(tmp, u, hx, hy, m, g, k2)
-    for i in range(NL):
-        tmp[i] = z[i] + 0.5 * h * k2[i]
-    _rhs_u(tmp, u, hx, hy, m, g, k3)
-    for i in range(NL):
-        tmp[i] = z[i] + h * k3[i]
-    _rhs_u(tmp, u, hx, hy, m, g, k4)
-    for i in range(NL):
-        out[i] = z[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-
-
-@jit
-def _phi(z: np.ndarray, tx: float, ty: float) -> float:
-    return (z[0] - tx) * z[2] + (z[1] - ty) * z[3]
-
-
-@jit
-def _locate_u(z0: np.ndarray, u: float, h: float, hx: float, hy: float, m: float, g: float,
-              tx: float, ty: float, kind: int, f_lo: float, f_hi: float, out: np.ndarray,
-              work: np.ndarray) -> float:
-    """Step length in ``(0, h]`` where ``phi`` (kind 0) or ``y - ty`` (kind 1) vanishes."""
-    lo, hi = 0.0, h
-    flo, fhi = f_lo, f_hi
-    tau = h
-    for _ in range(60):
-        tau = hi - fhi * (hi - lo) / (fhi - flo)
-        if not (lo < tau < hi):
-            tau = 0.5 * (lo + hi)
-        rk4_u(z0, u, tau, hx, hy, m, g, out, work)
-        f = _phi(out, tx, ty) if kind == 0 else out[1] - ty
-        if abs(f) < 1e-14 or hi - lo < 1e-14:
+    f0, d0 = _event(kind, z, k1, tx, ty, y_ground)
+    f1, d1 = _event(kind, zn, kn, tx, ty, y_ground)
+    d0 *= hh
+    d1 *= hh
+    s = f0 / (f0 - f1) if f0 != f1 else 0.5
+    for _ in range(6):
+        s2 = s * s
+        s3 = s2 * s
+        p = ((2.0 * s3 - 3.0 * s2 + 1.0) * f0 + (s3 - 2.0 * s2 + s) * d0
+             + (3.0 * s2 - 2.0 * s3) * f1 + (s3 - s2) * d1)
+        dp = ((6.0 * s2 - 6.0 * s) * (f0 - f1) + (3.0 * s2 - 4.0 * s + 1.0) * d0
+              + (3.0 * s2 - 2.0 * s) * d1)
+        if dp == 0.0:
             break
-        if (f < 0.0) == (flo < 0.0):
-            lo, flo = tau, f
-            fhi *= 0.5
+        sn = s - p / dp
+        if not (0.0 < sn < 1.0):
+            break
+        s = sn
+    tau = s * hh
+    lo, hi = 0.0, hh
+    zt = zn
+    for _ in range(40):
+        zt = _rk4(z, k1, tau, u, hx, hy, m, g)
+        f, d = _event(kind, zt, _rhs(zt, u, hx, hy, m, g), tx, ty, y_ground)
+        if (f < 0.0) == (f0 < 0.0):
+            lo = tau
         else:
-            hi, fhi = tau, f
-            flo *= 0.5
-    return tau
+            hi = tau
+        if abs(f) < 1e-15 or hi - lo < 1e-15:
+            break
+        tn = tau - f / d if d != 0.0 else 0.5 * (lo + hi)
+        if not (lo < tn < hi):
+            tn = 0.5 * (lo + hi)
+        if abs(tn - tau) < 1e-16:
+            break
+        tau = tn
+    return tau, zt
 
 
 @jit
 def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: float, m: float,
-             g: float, y_ground: float, horizon: float, h: float, out: np.ndarray,
-             work: np.ndarray) -> int:
+             g: float, y_ground: float, horizon: float, h: float, out: np.ndarray) -> int:
     """Terminal point of the constant-tension flight from ``xi`` and its derivative in ``u``.
+
+    The augmented state lives in registers (tuples), the derivative at the end of a step is
+    the next step's first stage, and events are located on the step's Hermite interpolant
+    refined on the exact RK4 sub-step (:func:`_locate`): about 70 ns per RK4 step.
 
     Parameters
     ----------
@@ -137,69 +176,55 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
         flight time, RK4 step [s].
     out
         (9,) written: ``x_f, y_f, dx_f/du, dy_f/du, tf, min_rdot, xd_f, yd_f, steps``.
-    work
-        (9, 8) work array.
 
     Returns
     -------
     int
         End code (``END_*``), or -1 when the start is invalid (then ``out`` is NaN).
     """
-    z, zn, ze, best = work[5], work[6], work[7], work[8]
-    w5 = work[0:5]
     dx0, dy0 = xi[0] - hx, xi[1] - hy
     r0 = math.sqrt(dx0 * dx0 + dy0 * dy0)
     if not (r0 > 1e-9 and xi[1] >= y_ground and horizon > 0.0 and h > 0.0):
         for i in range(9):
             out[i] = math.nan
         return -1
-    for i in range(4):
-        z[i] = xi[i]
-        z[4 + i] = 0.0
-    for i in range(NL):
-        best[i] = z[i]
+    z = (xi[0], xi[1], xi[2], xi[3], 0.0, 0.0, 0.0, 0.0)
+    k1 = _rhs(z, u, hx, hy, m, g)
+    best = z
     best_d = (z[0] - tx) ** 2 + (z[1] - ty) ** 2
     best_t = 0.0
     best_kind = END_START
     min_rd = (dx0 * z[2] + dy0 * z[3]) / r0
     best_rd = min_rd
-    phi0 = _phi(z, tx, ty)
+    phi0 = (z[0] - tx) * z[2] + (z[1] - ty) * z[3]
     t = 0.0
-    steps = int(math.ceil(horizon / h - 1e-9))
-    if steps < 1:
-        steps = 1
+    steps = max(1, int(math.ceil(horizon / h - 1e-9)))
     hh = horizon / steps
     nstep = 0
     for k in range(steps):
-        rk4_u(z, u, hh, hx, hy, m, g, zn, w5)
+        zn = _rk4(z, k1, hh, u, hx, hy, m, g)
+        kn = _rhs(zn, u, hx, hy, m, g)
         nstep += 1
-        phi1 = _phi(zn, tx, ty)
+        phi1 = (zn[0] - tx) * zn[2] + (zn[1] - ty) * zn[3]
         if zn[1] < y_ground:
-            tau = _locate_u(z, u, hh, hx, hy, m, g, tx, y_ground, 1, z[1] - y_ground,
-                            zn[1] - y_ground, ze, w5)
-            phig = _phi(ze, tx, ty)
+            tau, ze = _locate(1, z, k1, zn, kn, hh, u, hx, hy, m, g, tx, ty, y_ground)
+            phig = (ze[0] - tx) * ze[2] + (ze[1] - ty) * ze[3]
             if phi0 < 0.0 and phig > 0.0:
-                tc = _locate_u(z, u, tau, hx, hy, m, g, tx, ty, 0, phi0, phig, zn, w5)
-                d = (zn[0] - tx) ** 2 + (zn[1] - ty) ** 2
+                ke = _rhs(ze, u, hx, hy, m, g)
+                tc, zc = _locate(0, z, k1, ze, ke, tau, u, hx, hy, m, g, tx, ty, y_ground)
+                d = (zc[0] - tx) ** 2 + (zc[1] - ty) ** 2
                 if d < best_d:
-                    for i in range(NL):
-                        best[i] = zn[i]
-                    best_d, best_t, best_kind, best_rd = d, t + tc, END_INTERIOR, min_rd
+                    best, best_d, best_t, best_kind, best_rd = zc, d, t + tc, END_INTERIOR, min_rd
             d = (ze[0] - tx) ** 2 + (ze[1] - ty) ** 2
             if d < best_d:
-                for i in range(NL):
-                    best[i] = ze[i]
-                best_d, best_t, best_kind, best_rd = d, t + tau, END_GROUND, min_rd
+                best, best_d, best_t, best_kind, best_rd = ze, d, t + tau, END_GROUND, min_rd
             break
         if phi0 < 0.0 and phi1 >= 0.0:
-            tc = _locate_u(z, u, hh, hx, hy, m, g, tx, ty, 0, phi0, phi1, ze, w5)
-            d = (ze[0] - tx) ** 2 + (ze[1] - ty) ** 2
+            tc, zc = _locate(0, z, k1, zn, kn, hh, u, hx, hy, m, g, tx, ty, y_ground)
+            d = (zc[0] - tx) ** 2 + (zc[1] - ty) ** 2
             if d < best_d:
-                for i in range(NL):
-                    best[i] = ze[i]
-                best_d, best_t, best_kind, best_rd = d, t + tc, END_INTERIOR, min_rd
-        for i in range(NL):
-            z[i] = zn[i]
+                best, best_d, best_t, best_kind, best_rd = zc, d, t + tc, END_INTERIOR, min_rd
+        z, k1 = zn, kn
         t += hh
         phi0 = phi1
         ddx, ddy = z[0] - hx, z[1] - hy
@@ -209,10 +234,8 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
         if k == steps - 1:
             d = (z[0] - tx) ** 2 + (z[1] - ty) ** 2
             if d < best_d:
-                for i in range(NL):
-                    best[i] = z[i]
-                best_d, best_t, best_kind, best_rd = d, t, END_HORIZON, min_rd
-    # terminal derivative in u
+                best, best_d, best_t, best_kind, best_rd = z, d, t, END_HORIZON, min_rd
+    # terminal derivative in u: d pf/du = s + v d tf/du
     dx, dy = best[0] - hx, best[1] - hy
     r = math.sqrt(dx * dx + dy * dy)
     kk = u / (m * r)
@@ -242,25 +265,25 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
 @jit
 def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty: float,
                  m: float, g: float, y_ground: float, horizon: float, h: float, u_max: float,
-                 max_steps: int, tol_u: float, out: np.ndarray,
-                 work: np.ndarray) -> tuple[float, int, int, int]:
+                 max_steps: int, tol_x: float, out: np.ndarray) -> tuple[float, int, int, int]:
     """Projected Gauss-Newton on ``J(u) = |pf(u) - p_t|^2`` over ``[0, u_max]`` from ``u0``.
 
     Each iteration costs one :func:`flight_u` (plus at most three halvings when a step does not
-    decrease ``J``). It stops when ``|du| < tol_u``, at a bound whose gradient points outwards,
-    or when the next flight would exceed ``max_steps`` RK4 steps in total (the time budget);
-    then the last Gauss-Newton step is taken without a verifying flight.
+    decrease ``J``). It stops when the next step would move the terminal point by less than
+    ``tol_x`` [m] (``|du| |d pf/du|``; that step is taken), at a bound whose gradient points
+    outwards, or when the next flight would exceed ``max_steps`` RK4 steps in total (the time
+    budget); then too the last Gauss-Newton step is taken without a verifying flight.
 
     Returns
     -------
     u, iterations, rk4_steps, state
         The tension, Gauss-Newton iterations done, RK4 steps spent, and 1 converged / 0 budget
         ended / -1 the flight could not be evaluated. ``out`` holds the last flight's result
-        at ``u``.
+        (at ``u`` unless the budget ended: then at the tension before the unverified step).
     """
     u = min(max(u0, 0.0), u_max)
     spent = 0
-    code = flight_u(xi, u, hx, hy, tx, ty, m, g, y_ground, horizon, h, out, work)
+    code = flight_u(xi, u, hx, hy, tx, ty, m, g, y_ground, horizon, h, out)
     if code < 0:
         return u, 0, 0, -1
     spent += int(out[8])
@@ -275,7 +298,11 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
             return u, it, spent, 1
         du = -(rx * bx + ry * by) / bb
         cand = min(max(u + du, 0.0), u_max)
-        if abs(cand - u) < tol_u:
+        if abs(cand - u) * math.sqrt(bb) < tol_x:
+            # the step moves the terminal point by less than tol_x: take it without a
+            # verifying flight (its error is second order in a step this small)
+            if math.isfinite(cand):
+                u = cand
             return u, it, spent, 1
         if spent + per > max_steps:
             # no time for another flight: take the Gauss-Newton step unverified (quadratic
@@ -286,7 +313,7 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
         u_prev, j_prev = u, j
         accepted = False
         for _ in range(4):
-            code = flight_u(xi, cand, hx, hy, tx, ty, m, g, y_ground, horizon, h, out, work)
+            code = flight_u(xi, cand, hx, hy, tx, ty, m, g, y_ground, horizon, h, out)
             spent += int(out[8])
             it += 1
             jc = (out[0] - tx) ** 2 + (out[1] - ty) ** 2
@@ -299,7 +326,7 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
                 break
         if not accepted:
             # restore the flight at the kept tension
-            flight_u(xi, u_prev, hx, hy, tx, ty, m, g, y_ground, horizon, h, out, work)
+            flight_u(xi, u_prev, hx, hy, tx, ty, m, g, y_ground, horizon, h, out)
             spent += int(out[8])
             return u_prev, it, spent, 0 if spent + per > max_steps else 1
 
@@ -361,52 +388,97 @@ def variational_correction(row: np.ndarray, dxi: np.ndarray, rtx: float, rty: fl
     return min(max(u, 0.0), u_max)
 
 
+def pack_table(axes: np.ndarray, offsets: np.ndarray, sizes: np.ndarray, values: np.ndarray,
+               valid: np.ndarray, cfg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The nominal table and the step's constants as the two arrays :func:`variational_step`
+    reads (fewer arguments: each array costs about 0.1 us of dispatch from Python).
+
+    ``tab_f = [cfg (CFG_SIZE), axes (sum(sizes)), values (n * ROW_SIZE)]`` and
+    ``tab_i = [d, sizes (d), offsets (d), valid (n, 0/1)]``; the arguments are those of
+    :func:`castopt.core.interp.interp_point` and :func:`make_cfg`.
+    """
+    axes = np.ascontiguousarray(axes, dtype=np.float64)
+    sizes = np.asarray(sizes, dtype=np.int64)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    values = np.asarray(values, dtype=np.float64)
+    n = int(np.prod(sizes))
+    if values.shape != (n, ROW_SIZE) or np.asarray(valid).shape != (n,) or \
+            np.asarray(cfg).shape != (CFG_SIZE,) or axes.size != int(sizes.sum()):
+        raise ValueError("pack_table: the arrays do not fit the grid "
+                         f"{tuple(int(v) for v in sizes)} and rows of {ROW_SIZE} values")
+    tab_f = np.concatenate([np.asarray(cfg, dtype=np.float64), axes, values.reshape(-1)])
+    tab_i = np.concatenate([[sizes.size], sizes, offsets,
+                            np.asarray(valid, dtype=bool).astype(np.int64)]).astype(np.int64)
+    return tab_f, tab_i
+
+
 @jit
-def variational_step(axes: np.ndarray, offsets: np.ndarray, sizes: np.ndarray,
-                     values: np.ndarray, valid: np.ndarray, q: np.ndarray, xi: np.ndarray,
-                     hx: float, hy: float, nhx: float, nhy: float, tx: float, ty: float,
-                     m: float, g: float, y_ground: float, horizon: float, h: float,
-                     u_max: float, u_fallback: float, budget_steps: int,
-                     outside_budget_steps: int, tol_u: float, out: np.ndarray,
-                     work: np.ndarray, row: np.ndarray, qc: np.ndarray, work_i: np.ndarray,
-                     work_f: np.ndarray, dxi: np.ndarray) -> int:
+def variational_step(tab_f: np.ndarray, tab_i: np.ndarray, x: float, y: float, xd: float,
+                     yd: float, x0: float, tau: float, hx: float, hy: float, nhx: float,
+                     nhy: float, tx: float, ty: float, u_fallback: float, work: np.ndarray,
+                     work_i: np.ndarray) -> int:
     """One online step: table nominal + variational correction + Newton refinement.
 
     Parameters
     ----------
-    axes, offsets, sizes, values, valid
-        The nominal table in the layout of :func:`castopt.core.interp.interp_point` (rows of
-        :data:`ROW_SIZE` values).
-    q
-        The table query (its axes' coordinates).
-    xi, hx, hy
-        Current flight state and departure point; ``nhx, nhy`` the nominal entry's departure
-        point (the row is relative to it: the dynamics are invariant under translation).
+    tab_f, tab_i
+        The nominal table (rows of :data:`ROW_SIZE` values over the axes ``x0, tau, dx``) and
+        the constants ``cfg`` -- mass, gravity, ground height, largest remaining flight time,
+        RK4 step, tension bound, the RK4 steps the refinement may spend inside / outside the
+        table's domain, and its tolerance on the terminal point [m] (:func:`make_cfg`) --
+        packed by :func:`pack_table`.
+    x, y, xd, yd
+        Current flight state.
+    x0, tau
+        The throw's table coordinate (the aimed-at target of the matched nominal throw) and the
+        time since the throw [s].
+    hx, hy, nhx, nhy
+        Departure point of the flight and of the nominal throw (the rows are relative to it:
+        the dynamics are invariant under translation).
     tx, ty
         Target.
-    m, g, y_ground, horizon, h, u_max
-        Flight model, largest remaining flight time, RK4 step, tension bound.
     u_fallback
         Tension to start from when the table gives no value (the last command).
-    budget_steps, outside_budget_steps
-        RK4 steps the refinement may spend inside / outside the table's domain.
-    tol_u
-        Convergence tolerance of the refinement [N].
-    out
-        (12,) written: ``u, u_table, u_variational, x_f, y_f, tf, min_rdot, iterations,
-        rk4_steps, miss, 0, 0``.
-    work, row, qc, work_i, work_f, dxi
-        Work arrays: (9, 8), (ROW_SIZE,), (d,), (d,) int64, (d,), (4,).
+    work, work_i
+        Work arrays, (:data:`WORK_SIZE`,) float and (3,) int64. ``work[W_OUT:W_OUT + 12]`` is
+        written: ``u, u_table, u_variational, x_f, y_f, tf, min_rdot, iterations,
+        rk4_steps, miss, 0, 0`` (the terminal point, time, radial speed and miss of the last
+        flight, which is at ``u`` unless the last Gauss-Newton step was taken unverified).
 
     Returns
     -------
     int
-        Status bits ``ST_*``. ``out[0]`` is always finite and in ``[0, u_max]``.
+        Status bits ``ST_*``. ``work[W_OUT]`` (the tension) is always finite and in
+        ``[0, u_max]``.
     """
+    d = tab_i[0]
+    sizes = tab_i[1:1 + d]
+    offsets = tab_i[1 + d:1 + 2 * d]
+    valid = tab_i[1 + 2 * d:]
+    n_axes = 0
+    for k in range(d):
+        n_axes += sizes[k]
+    cfg = tab_f[0:CFG_SIZE]
+    axes = tab_f[CFG_SIZE:CFG_SIZE + n_axes]
+    values = tab_f[CFG_SIZE + n_axes:].reshape((valid.shape[0], ROW_SIZE))
+    m, g, y_ground = cfg[CFG_M], cfg[CFG_G], cfg[CFG_Y_GROUND]
+    horizon, h, u_max = cfg[CFG_HORIZON], cfg[CFG_H], cfg[CFG_U_MAX]
+    out = work[W_OUT:W_OUT + 12]
+    row = work[W_ROW:W_ROW + ROW_SIZE]
+    q = work[W_Q:W_Q + 3]
+    qc = work[W_QC:W_QC + 3]
+    dxi = work[W_DXI:W_DXI + 4]
+    fl = work[W_FLIGHT:W_FLIGHT + 9]
+    xi = work[W_XI:W_XI + 4]
+    xi[0], xi[1], xi[2], xi[3] = x, y, xd, yd
+    q[0] = x0
+    q[1] = tau
+    q[2] = tx - hx + nhx - x0  # the target relative to the nominal throw's departure point
     status = 0
     uf = u_fallback if math.isfinite(u_fallback) else 0.0
     uf = min(max(uf, 0.0), u_max)
-    code = lookup_nominal(axes, offsets, sizes, values, valid, q, qc, row, work_i, work_f)
+    code = lookup_nominal(axes, offsets, sizes, values, valid, q, qc, row, work_i,
+                          work[W_INTERP:W_INTERP + 3])
     outside = code >= 8
     if outside:
         status |= ST_OUTSIDE
@@ -429,12 +501,13 @@ def variational_step(axes: np.ndarray, offsets: np.ndarray, sizes: np.ndarray,
         else:
             status |= ST_NONFINITE
             u = uf if not math.isfinite(u_tab) else min(max(u_tab, 0.0), u_max)
-    budget = outside_budget_steps if (outside or (status & ST_NO_ENTRY)) else budget_steps
+    budget = int(cfg[CFG_OUTSIDE_BUDGET] if (outside or (status & ST_NO_ENTRY))
+                 else cfg[CFG_BUDGET])
     its = 0
     spent = 0
     if budget > 0:
         ur, its, spent, conv = gauss_newton(xi, u, hx, hy, tx, ty, m, g, y_ground, horizon, h,
-                                            u_max, budget, tol_u, out[3:12], work)
+                                            u_max, budget, cfg[CFG_TOL_X], fl)
         if conv < 0:
             status |= ST_FLIGHT_FAIL
         elif math.isfinite(ur):
@@ -442,27 +515,36 @@ def variational_step(axes: np.ndarray, offsets: np.ndarray, sizes: np.ndarray,
             status |= ST_CONVERGED if conv == 1 else ST_BUDGET
         else:
             status |= ST_NONFINITE
-    if budget <= 0:
-        for i in range(3, 12):
-            out[i] = math.nan
+    else:
+        for i in range(9):
+            fl[i] = math.nan
     if not math.isfinite(u):
         status |= ST_NONFINITE
         u = uf
     u = min(max(u, 0.0), u_max)
     if u <= 0.0 or u >= u_max:
         status |= ST_CLIPPED
-    # out[3:12] holds the flight's (x_f, y_f, dx/du, dy/du, tf, min_rdot, vx, vy, steps):
-    xf, yf, tf, rd = out[3], out[4], out[7], out[8]
     out[0] = u
     out[1] = u_tab
     out[2] = u_var
-    out[3] = xf
-    out[4] = yf
-    out[5] = tf
-    out[6] = rd
+    out[3] = fl[0]
+    out[4] = fl[1]
+    out[5] = fl[4]
+    out[6] = fl[5]
     out[7] = its
     out[8] = spent
-    out[9] = math.hypot(xf - tx, yf - ty) if budget > 0 else math.nan
+    out[9] = math.hypot(fl[0] - tx, fl[1] - ty)
     out[10] = 0.0
     out[11] = 0.0
     return status
+
+
+def make_cfg(m: float, g: float, y_ground: float, horizon: float, h: float, u_max: float,
+             budget_steps: int, outside_budget_steps: int, tol_x: float) -> np.ndarray:
+    """The ``cfg`` array of :func:`variational_step` (see there for the meaning)."""
+    cfg = np.empty(CFG_SIZE)
+    cfg[CFG_M], cfg[CFG_G], cfg[CFG_Y_GROUND] = m, g, y_ground
+    cfg[CFG_HORIZON], cfg[CFG_H], cfg[CFG_U_MAX] = horizon, h, u_max
+    cfg[CFG_BUDGET], cfg[CFG_OUTSIDE_BUDGET], cfg[CFG_TOL_X] = (budget_steps,
+                                                                outside_budget_steps, tol_x)
+    return cfg

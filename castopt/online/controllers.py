@@ -101,11 +101,12 @@ class _Base:
             return True
         return False
 
-    def _flight_state(self, state: np.ndarray) -> tuple[np.ndarray, float, float]:
+    def _flight_state(self, state: np.ndarray) -> tuple[tuple[float, ...], float, float]:
+        """End-effector state ``(x, y, xd, yd)`` (plain floats) and the departure point."""
         x = np.ascontiguousarray(state, dtype=float)
-        xe, ye, vx, vy = pm.kinematics(x, self.P)
+        xi = pm.kinematics(x, self.P)
         hx, hy = pm.departure_point(x[0], self.P)
-        return np.array([xe, ye, vx, vy]), hx, hy
+        return xi, hx, hy
 
 
 class ImpulseController(_Base):
@@ -188,8 +189,8 @@ class VariationalController(_Base):
     name = "variational"
 
     def __init__(self, P: np.ndarray, table: NominalTable, u_max: float = 10.0,
-                 budget_steps: int = 60, outside_budget_steps: int = 600, h: float = 0.016,
-                 horizon: float = 2.0, tol_u: float = 1e-7, lead: bool = False) -> None:
+                 budget_steps: int = 160, outside_budget_steps: int = 600, h: float = 0.032,
+                 horizon: float = 2.0, tol_x: float = 1e-5, lead: bool = False) -> None:
         super().__init__(P, u_max)
         self.table = table
         #: Where the nominal table came from (lookup-table file, cached or built in-process).
@@ -201,42 +202,47 @@ class VariationalController(_Base):
         self.outside_budget_steps = int(outside_budget_steps)
         self.h = float(h)
         self.horizon = float(horizon)
-        self.tol_u = float(tol_u)
+        self.tol_x = float(tol_x)
         self.lead = bool(lead)
         self.t_throw = math.nan
         self.x0_hat = math.nan
         self.H_nom = np.zeros(2)
-        self.work = np.empty((9, ok.NL))
-        self.row = np.empty(ok.ROW_SIZE)
-        self.qc = np.empty(3)
-        self.q = np.empty(3)
-        self.wi = np.zeros(3, dtype=np.int64)
-        self.wf = np.zeros(3)
-        self.dxi = np.empty(4)
-        self.out = np.empty(12)
+        self.cfg = ok.make_cfg(self.m, self.g, self.y_ground, self.horizon, self.h, self.u_max,
+                               self.budget_steps, self.outside_budget_steps, self.tol_x)
+        self.tab_f, self.tab_i = ok.pack_table(table.axes_flat, table.offsets, table.sizes,
+                                               table.values, table.valid, self.cfg)
+        self.work = np.empty(ok.WORK_SIZE)
+        self.work_i = np.zeros(3, dtype=np.int64)
+        #: The last step's details (a view of the work array; see ``variational_step``).
+        self.out = self.work[ok.W_OUT:ok.W_OUT + 12]
+        self._nhx = self._nhy = 0.0
         self.prev_meas: TargetMeasurement | None = None
         self.tf_pred = math.nan
 
     def start(self, time: float, xi: np.ndarray, H: tuple[float, float]) -> None:
         """Register the throw: its time and the nearest nominal throw of the table."""
-        self.t_throw = float(time)
         rel = np.array([xi[0] - H[0], xi[1] - H[1], xi[2], xi[3]])
-        self.x0_hat, self.H_nom = self.table.match_throw(rel)
+        x0, H_nom = self.table.match_throw(rel)
+        self.set_throw(time, x0, H_nom)
 
-    def solve(self, time: float, xi: np.ndarray, hx: float, hy: float, tx: float,
+    def solve(self, time: float, xi: Any, hx: float, hy: float, tx: float,
               ty: float) -> tuple[float, int]:
-        """One variational step from a flight state (the arrays form of :meth:`step`)."""
-        t = self.table
-        self.q[0] = self.x0_hat
-        self.q[1] = time - self.t_throw
-        self.q[2] = tx - hx + self.H_nom[0] - self.x0_hat
-        bits = ok.variational_step(
-            t.axes_flat, t.offsets, t.sizes, t.values, t.valid, self.q, xi, hx, hy,
-            self.H_nom[0], self.H_nom[1], tx, ty, self.m, self.g, self.y_ground,
-            self.horizon, self.h, self.u_max, self.u_last, self.budget_steps,
-            self.outside_budget_steps, self.tol_u, self.out, self.work, self.row, self.qc,
-            self.wi, self.wf, self.dxi)
-        return float(self.out[0]), int(bits)
+        """One variational step from a flight state (the arrays form of :meth:`step`).
+
+        ``xi`` is the flight state ``(x, y, xd, yd)``; the result is ``(tension, status
+        bits)`` with the details in ``out`` (see :func:`castopt.core.online.variational_step`).
+        """
+        bits = ok.variational_step(self.tab_f, self.tab_i, xi[0], xi[1], xi[2], xi[3],
+                                   self.x0_hat, time - self.t_throw, hx, hy, self._nhx,
+                                   self._nhy, tx, ty, self.u_last, self.work, self.work_i)
+        return self.work[0], bits
+
+    def set_throw(self, time: float, x0: float, H_nom: tuple[float, float]) -> None:
+        """Set the throw's time, its table coordinate ``x0`` and the nominal departure point."""
+        self.t_throw = float(time)
+        self.x0_hat = float(x0)
+        self.H_nom = np.array([float(H_nom[0]), float(H_nom[1])])
+        self._nhx, self._nhy = float(H_nom[0]), float(H_nom[1])
 
     def step(self, time: float, state: np.ndarray,
              measurement: TargetMeasurement | None) -> SteeringCommand:
@@ -251,6 +257,7 @@ class VariationalController(_Base):
                 tx, ty = self._aim(time, measurement)
                 ty = max(ty, self.y_ground)  # a measured target below the ground is on it
                 u, bits = self.solve(time, xi, hx, hy, tx, ty)
+                u = float(u)
                 self.u_last = u
                 self.status = status_words(bits)
                 self.tf_pred = float(self.out[5])

@@ -15,10 +15,11 @@ Reduction (the paper indexes the table by state; this is how the dimension comes
 Each grid point stores the row of :data:`castopt.core.online.ROW_SIZE` values read by
 :func:`castopt.core.online.variational_step`: ``u*``, the nominal state at ``tau`` (relative to
 ``H``), the terminal point (relative to ``H``), ``A = d pf / d xi`` (2 x 4), ``b = d pf / d u``
-and the terminal velocity. A point whose nominal flight has already landed at ``tau``, or whose
-flight cannot be evaluated, is invalid (never interpolated). The deviation of the actual state
-from the nominal one (other targets before, model errors, noise) is what the variational
-correction takes care of.
+(their parts across the terminal velocity, which do not depend on whether the closest approach or
+the ground contact ends the flight) and the terminal velocity. A point whose nominal flight has
+already landed at ``tau``, or whose flight cannot be evaluated, is invalid (never interpolated).
+The deviation of the actual state from the nominal one (other targets before, model errors,
+noise) is what the variational correction takes care of.
 
 :func:`build_nominal_table` computes a table with the numba kernels directly (no CasADi: the
 one-variable kernel's optimum agrees with the core NLP's to ~1e-7 N, see
@@ -175,12 +176,11 @@ def optimal_tension(xi: np.ndarray, H: np.ndarray, target: tuple[float, float], 
     from the scan. Returns ``(u, flight output of castopt.core.online.flight_u)``.
     """
     out = np.empty(9)
-    work = np.empty((9, ok.NL))
     xi = np.ascontiguousarray(xi, dtype=float)
     best_u, best_j = math.nan, math.inf
     for u in np.linspace(0.0, u_max, n_scan):
         code = ok.flight_u(xi, u, H[0], H[1], target[0], target[1], m, g, y_ground, horizon, h,
-                           out, work)
+                           out)
         if code < 0 or (u > 0.0 and out[5] < -rdot_tol):
             continue
         j = (out[0] - target[0]) ** 2 + (out[1] - target[1]) ** 2
@@ -189,7 +189,7 @@ def optimal_tension(xi: np.ndarray, H: np.ndarray, target: tuple[float, float], 
     if not math.isfinite(best_u):
         return math.nan, np.full(9, np.nan)
     u, _, _, _ = ok.gauss_newton(xi, best_u, H[0], H[1], target[0], target[1], m, g, y_ground,
-                                 horizon, h, u_max, 100000, 1e-12, out, work)
+                                 horizon, h, u_max, 100000, 1e-12, out)
     return float(u), out.copy()
 
 
@@ -209,6 +209,17 @@ def planar_throws(values: dict[str, dict[str, Any]], x0s: np.ndarray) -> np.ndar
         xi, H = st["xi"], st["H"]
         rows.append([xi[0] - H[0], xi[1] - H[1], xi[2], xi[3], H[0], H[1]])
     return np.array(rows)
+
+
+def transverse(d: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``(I - v v^T / |v|^2) d``: the part of the terminal-point derivative(s) ``d`` (2 or 2 x k)
+    across the terminal velocity ``v`` (``d`` itself when ``v = 0``)."""
+    d = np.asarray(d, dtype=float)
+    v = np.asarray(v, dtype=float)
+    vv = float(v @ v)
+    if not vv > 0.0:
+        return d.copy()
+    return d - np.outer(v, v @ d).reshape(d.shape) / vv
 
 
 @dataclass
@@ -299,8 +310,12 @@ def nominal_column(throw: np.ndarray, x0: float, dx: float, taus: np.ndarray, m:
         row[ok.ROW_U] = u
         row[ok.ROW_XI:ok.ROW_XI + 4] = [xi[0] - H[0], xi[1] - H[1], xi[2], xi[3]]
         row[ok.ROW_PF:ok.ROW_PF + 2] = end[0:2] - H
-        row[ok.ROW_A:ok.ROW_A + 8] = sens[0:2, 0:4].reshape(-1)
-        row[ok.ROW_B:ok.ROW_B + 2] = sens[0:2, 4]
+        # sensitivities transverse to the terminal velocity: a nominal flight reaches its
+        # ground target, so its closest approach and its ground contact coincide and which of
+        # the two ends the flight is decided by rounding; their d pf differ only along the
+        # terminal velocity (both are s + v d tf), so the transverse part is one smooth value
+        row[ok.ROW_A:ok.ROW_A + 8] = transverse(sens[0:2, 0:4], end[2:4]).reshape(-1)
+        row[ok.ROW_B:ok.ROW_B + 2] = transverse(sens[0:2, 4], end[2:4])
         row[ok.ROW_VF:ok.ROW_VF + 2] = end[2:4]
         computed[j] = True
         # only flights that reach their target are nominal solutions

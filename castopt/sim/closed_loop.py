@@ -214,9 +214,8 @@ def warm_up() -> None:
     pc.warm_up()
     from castopt.core import online as ok
 
-    out, work = np.empty(9), np.empty((9, ok.NL))
     ok.flight_u(np.array([1.0, 1.0, 1.0, 0.0]), 0.1, 0.0, 1.5, 2.0, 0.0, 0.084, 9.81, 0.0, 0.1,
-                0.01, out, work)
+                0.01, np.empty(9))
     _WARM[0] = True
 
 

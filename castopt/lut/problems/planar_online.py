@@ -5,7 +5,8 @@ recorded in :mod:`castopt.online.table`): axes ``x0`` (the ground target the sta
 aimed at, which fixes the throw of the ``planar_manipulator`` problem), ``tau`` (time since the
 throw) and ``dx`` (ground target offset from ``x0``). Per point the optimal constant tension of
 the nominal flight for the target ``x0 + dx``, the nominal state at ``tau`` and the terminal
-point (both relative to the departure point ``H``), ``A = d pf / d xi``, ``b = d pf / d u``, the
+point (both relative to the departure point ``H``), ``A = d pf / d xi``, ``b = d pf / d u`` (their
+parts across the terminal velocity: see :func:`castopt.online.table.nominal_column`), the
 terminal velocity, and the throw of ``x0``. The numbers come from
 :func:`castopt.online.table.nominal_column` and :func:`castopt.online.table.planar_throws` — the
 computation of :func:`castopt.online.table.build_nominal_table`, with the same settings (adapter
@@ -63,7 +64,7 @@ class PlanarOnlineTable(TableAdapter):
     """Adapter of the variational controller's nominal table (``planar_manipulator`` problem)."""
 
     name = "planar_online"
-    version = 1
+    version = 2  # 2: A and b transverse to the terminal velocity
     problem_kinds = ("planar_manipulator",)
     AXES = ("x0", "tau", "dx")
     OPTIONS: ClassVar[dict[str, Field]] = {
@@ -103,8 +104,10 @@ class PlanarOnlineTable(TableAdapter):
             FieldSpec("xi_rel", (4,), "f8", "m, m, m/s, m/s",
                       "nominal state at tau, position relative to H"),
             FieldSpec("pf_rel", (2,), "f8", "m", "nominal terminal point relative to H"),
-            FieldSpec("A", (2, 4), "f8", "", "d pf / d xi of the flight from the state at tau"),
-            FieldSpec("b", (2,), "f8", "m/N", "d pf / d u of the flight from the state at tau"),
+            FieldSpec("A", (2, 4), "f8", "", "d pf / d xi of the flight from the state at tau, "
+                      "the part across the terminal velocity"),
+            FieldSpec("b", (2,), "f8", "m/N", "d pf / d u of the flight from the state at tau, "
+                      "the part across the terminal velocity"),
             FieldSpec("vf", (2,), "f8", "m/s", "terminal velocity"),
             FieldSpec("throw", (6,), "f8", "m, m, m/s, m/s, m, m",
                       "throw of x0: state relative to H, and H", interpolate=False),
