@@ -25,7 +25,12 @@ from castopt.core import online as ok
 from castopt.core import planar_tether as pt
 from castopt.core.jit import jit
 from castopt.models.planar_manipulator import PlanarManipulatorParams
-from castopt.online.controllers import ResolveController, VariationalController, default_cache_path
+from castopt.online.controllers import (
+    ResolveController,
+    VariationalController,
+    default_cache_path,
+    status_words,
+)
 from castopt.online.table import default_table, optimal_tension
 from castopt.problems import load_problem_file
 
@@ -141,6 +146,9 @@ def main(quick: bool = False, controller: dict | None = None) -> None:
     not_worse = float(np.mean(miss_v <= miss_r + 1e-3))
     beyond = diff > 1e-3
     converged = float(np.mean((bits_var & ok.ST_CONVERGED) != 0))
+    beyond_list = "; ".join(f"{1e3 * miss_v[i]:.1f} / {1e3 * miss_r[i]:.1f} "
+                            f"{status_words(int(bits_var[i]))}"
+                            for i in np.flatnonzero(beyond)) or "none"
     # latency from Python: the controller's solve, timed around each call
     n_calls = 10000 if quick else 20000
     solve = ctrl.solve
@@ -186,9 +194,8 @@ max {d_diff['max']:.3g}. Variational miss [mm]: median {d_mv['median']:.3g}, p90
 p99 {d_mv['p99']:.3g}, max {d_mv['max']:.3g}. Re-solve miss [mm]: median {d_mr['median']:.3g},
 p99 {d_mr['p99']:.3g}, max {d_mr['max']:.3g}. Re-solve statuses: {sorted(set(status_res))}.
 Largest tension difference {np.max(np.abs(u_var - u_res)):.3g} N. The variational miss is at most
-1 mm larger than the re-solve's on {100 * not_worse:.2f}% of the cases; of the
-{int(beyond.sum())} cases differing by more than 1 mm, the variational miss is the smaller in
-{int(np.sum(beyond & (miss_v < miss_r)))} (the re-solve's IPOPT ends in another local optimum).
+1 mm larger than the re-solve's on {100 * not_worse:.2f}% of the cases. The cases differing by
+more than 1 mm (variational / re-solve miss [mm], variational status): {beyond_list}.
 Refinement: budget {ctrl.budget_steps} RK4 steps of {ctrl.h * 1e3:g} ms, tolerance
 {ctrl.tol_x * 1e3:g} mm on the terminal point; converged on {100 * converged:.1f}% of the cases,
 RK4 steps spent: mean {np.mean(steps_var):.1f}, p99 {np.quantile(steps_var, 0.99):.0f}.
