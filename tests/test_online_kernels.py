@@ -1,5 +1,6 @@
 """Online kernels: lean flight vs the 24-state kernel, sensitivities, Gauss-Newton, variation."""
 
+import json
 import math
 import os
 import subprocess
@@ -87,22 +88,67 @@ def test_variational_correction_is_exact_for_a_linear_terminal_map():
                                      1.0) == 1.0
 
 
-def test_kernels_run_without_jit_in_a_subprocess():
-    code = ("import numpy as np\n"
-            "from castopt.core import online as ok\n"
-            "out = np.empty(9)\n"
-            "xi = np.array([0.4726, 1.0042, 2.7632, 1.8904])\n"
-            "u, it, s, c = ok.gauss_newton(xi, 0.2, 0.1931, 1.4127, 1.8, 0.0, 0.084, 9.81, 0.0,"
-            " 3.0, 0.02, 2.0, 100000, 1e-10, out)\n"
-            "row = np.zeros(ok.ROW_SIZE); row[ok.ROW_B] = 1.0\n"
-            "v = ok.variational_correction(row, np.zeros(4), 0.1, 0.0, 2.0)\n"
-            "assert c == 1 and abs(out[0] - 1.8) < 1e-6 and abs(v - 0.1) < 1e-12\n"
-            "print('ok')\n")
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
-    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                       timeout=120)
+#: The online kernels on a few inputs, printed as JSON (run jitted and with NUMBA_DISABLE_JIT=1).
+_KERNEL_SCRIPT = """
+import json
+import numpy as np
+from castopt.analytic.ballistic import braking_time_kernel
+from castopt.core import online as ok
+from castopt.online.controllers import VariationalController
+from castopt.online.table import default_table
+from castopt.models.planar_manipulator import PlanarManipulatorParams
+from castopt.problems import load_problem_file
+
+res = {}
+xi = np.array([0.4726, 1.0042, 2.7632, 1.8904])
+out = np.empty(9)
+res["flight"] = [ok.flight_u(xi, 0.3, 0.1931, 1.4127, 1.8, 0.0, 0.084, 9.81, 0.0, 3.0, 0.032,
+                             out)] + out.tolist()
+u, it, s, c = ok.gauss_newton(xi, 0.2, 0.1931, 1.4127, 1.8, 0.0, 0.084, 9.81, 0.0, 3.0, 0.032,
+                              2.0, 1000, 1e-9, out)
+res["gauss_newton"] = [u, it, s, c]
+res["braking"] = braking_time_kernel(0.4726, 1.0042, 2.7632, 1.8904, 0.1931, 1.4127, 1.9, 9.81)
+v = load_problem_file("planar_manipulator", {}).values
+P = PlanarManipulatorParams.from_mapping(v["model"]).as_array()
+ctrl = VariationalController(P, default_table(v), 10.0)
+x0, H = ctrl.table.match_throw(np.array([0.28, -0.41, 2.76, 1.89]))
+steps = []
+for tau, tx, outside in ((0.1, 1.7, 0.0), (0.3, 1.5, 0.0), (2.5, 1.8, 0.0), (0.2, 9.0, 0.0)):
+    ctrl.set_throw(0.0, x0, H)
+    st = (H[0] + 0.28 + 0.3 * tau, H[1] - 0.41 + tau, 2.76, 1.89 - 9.81 * tau)
+    u, bits = ctrl.solve(tau, st, H[0], H[1], tx, 0.0)
+    steps.append([float(u), int(bits)] + ctrl.out.tolist())
+res["variational_step"] = steps
+res["compiled"] = hasattr(ok.flight_u, "signatures")
+print(json.dumps(res))
+"""
+
+
+def _run_kernels(disable_jit: bool) -> dict:
+    env = {**os.environ}
+    if disable_jit:
+        env["NUMBA_DISABLE_JIT"] = "1"
+    else:
+        env.pop("NUMBA_DISABLE_JIT", None)
+    r = subprocess.run([sys.executable, "-c", _KERNEL_SCRIPT], env=env, capture_output=True,
+                       text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "ok" in r.stdout
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_kernels_without_jit_give_the_jitted_results():
+    # coverage of the kernels' Python source, and a check that they are plain Python too:
+    # the flight, Gauss-Newton, braking time, table interpolation and the whole online step
+    jitted, plain = _run_kernels(False), _run_kernels(True)
+    assert jitted.pop("compiled") and not plain.pop("compiled")
+    assert jitted.keys() == plain.keys()
+    for key in jitted:
+        np.testing.assert_allclose(np.array(plain[key], float), np.array(jitted[key], float),
+                                   rtol=1e-9, atol=1e-12, err_msg=key)
+    steps = np.array(jitted["variational_step"])
+    assert np.all(steps[:, 1].astype(int) & ok.ST_TABLE | steps[:, 1].astype(int)
+                  & ok.ST_OUTSIDE)
+    assert np.all((steps[:, 0] >= 0) & (steps[:, 0] <= 10.0))
 
 
 @pytest.mark.parametrize("u", [0.1, 0.4, 1.0])
@@ -124,3 +170,54 @@ def test_gauss_newton_tolerance_is_on_the_terminal_point():
         _, fl = _flight(u)
         # the last (unverified) step moved the point by < tol; its error is second order
         assert math.hypot(fl[0] - 1.8, fl[1]) < tol
+
+
+_ALLOC_SCRIPT = """
+import numba
+import numpy as np
+from numba.core.runtime import rtsys
+from castopt.core import online as ok
+from castopt.online.controllers import VariationalController
+from castopt.online.table import default_table
+from castopt.models.planar_manipulator import PlanarManipulatorParams
+from castopt.problems import load_problem_file
+
+v = load_problem_file("planar_manipulator", {}).values
+P = PlanarManipulatorParams.from_mapping(v["model"]).as_array()
+c = VariationalController(P, default_table(v), 10.0)
+x0, H = c.table.match_throw(np.array([0.28, -0.41, 2.76, 1.89]))
+
+
+@numba.njit
+def loop(n, tab_f, tab_i, x0, hx, hy, work, work_i):
+    s = 0
+    for k in range(n):
+        for tau, tx in ((0.1, 1.7), (2.5, 1.8), (0.2, 9.0)):  # inside, outside, unreachable
+            s += ok.variational_step(tab_f, tab_i, hx + 0.31, hy - 0.31, 2.76, 0.9, x0, tau,
+                                     hx, hy, hx, hy, tx, 0.0, 0.3, work, work_i)
+    return s
+
+
+loop(1, c.tab_f, c.tab_i, x0, H[0], H[1], c.work, c.work_i)  # compile, start the runtime
+
+
+def allocations(n):
+    a = rtsys.get_allocation_stats().alloc
+    loop(n, c.tab_f, c.tab_i, x0, H[0], H[1], c.work, c.work_i)
+    return rtsys.get_allocation_stats().alloc - a
+
+
+print(allocations(1), allocations(500))
+"""
+
+
+def test_online_step_does_not_allocate():
+    # NRT statistics: the allocations of a compiled loop of 1500 steps equal those of 3 steps
+    # (the arguments' adaptation at the call), so the step itself allocates nothing
+    env = {**os.environ, "NUMBA_NRT_STATS": "1"}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    r = subprocess.run([sys.executable, "-c", _ALLOC_SCRIPT], env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    one, many = (int(v) for v in r.stdout.split())
+    assert many == one
