@@ -101,6 +101,41 @@ class _Base:
             return True
         return False
 
+    def step(self, time: float, state: np.ndarray,
+             measurement: TargetMeasurement | None) -> SteeringCommand:
+        """The command for this control period.
+
+        A new, finite measurement (and a finite state) leads to one decision
+        (:meth:`_decide`, recorded in ``history`` with its compute time); otherwise the last
+        decision holds (:meth:`_command`).
+        """
+        if not self._finished() and self._new(measurement):
+            self.last_stamp = measurement.stamp
+            if not self._hold(time, measurement, state):
+                t0 = _time.perf_counter()
+                xi, hx, hy = self._flight_state(state)
+                target, tension, extra = self._decide(time, xi, hx, hy, measurement)
+                self.history.append(StepRecord(time, target, tension, self.status,
+                                               _time.perf_counter() - t0, extra))
+        return self._command(time)
+
+    def _finished(self) -> bool:
+        """True when no measurement changes the command any more."""
+        return False
+
+    def _decide(self, time: float, xi: tuple[float, ...], hx: float, hy: float,
+                meas: TargetMeasurement) -> tuple[tuple[float, float], float, tuple]:
+        """Decide on a new measurement; return ``(target used, tension, extra record)``."""
+        raise NotImplementedError
+
+    def _command(self, time: float) -> SteeringCommand:
+        """The held command: the last tension."""
+        return SteeringCommand(self.u_last, False, math.inf)
+
+    def _ground_target(self, meas: TargetMeasurement) -> tuple[float, float]:
+        tx, ty = meas.position
+        return tx, max(ty, self.y_ground)  # a measured target below the ground is on it
+
     def _flight_state(self, state: np.ndarray) -> tuple[tuple[float, ...], float, float]:
         """End-effector state ``(x, y, xd, yd)`` (plain floats) and the departure point."""
         x = np.ascontiguousarray(state, dtype=float)
@@ -129,27 +164,25 @@ class ImpulseController(_Base):
         self.brake_at = math.nan
         self.braked = False
 
-    def step(self, time: float, state: np.ndarray,
-             measurement: TargetMeasurement | None) -> SteeringCommand:
+    def _finished(self) -> bool:
+        return self.braked
+
+    def _decide(self, time: float, xi: tuple[float, ...], hx: float, hy: float,
+                meas: TargetMeasurement) -> tuple[tuple[float, float], float, tuple]:
+        tx, ty = meas.position
+        R = math.hypot(hx - tx, hy - ty)
+        tb = braking_time_kernel(xi[0], xi[1], xi[2], xi[3], hx, hy, R, self.P[pm.GRAV])
+        if math.isnan(tb):
+            self.status = "no_braking_time_hold_schedule"
+        else:
+            self.status = "scheduled"
+            self.brake_at = time + tb
+        return (tx, ty), 0.0, (self.brake_at,)
+
+    def _command(self, time: float) -> SteeringCommand:
         """Tension 0 until the braking time, then the brake (held)."""
         if self.braked:
             return BRAKE
-        if self._new(measurement):
-            self.last_stamp = measurement.stamp
-            if not self._hold(time, measurement, state):
-                t0 = _time.perf_counter()
-                xi, hx, hy = self._flight_state(state)
-                tx, ty = measurement.position
-                R = math.hypot(hx - tx, hy - ty)
-                tb = braking_time_kernel(xi[0], xi[1], xi[2], xi[3], hx, hy, R,
-                                         self.P[pm.GRAV])
-                if math.isnan(tb):
-                    self.status = "no_braking_time_hold_schedule"
-                else:
-                    self.status = "scheduled"
-                    self.brake_at = time + tb
-                self.history.append(StepRecord(time, (tx, ty), 0.0, self.status,
-                                               _time.perf_counter() - t0, (self.brake_at,)))
         if math.isfinite(self.brake_at) and self.brake_at - time < 0.5 * self.dt:
             self.braked = True
             self.status = "braked"
@@ -244,32 +277,21 @@ class VariationalController(_Base):
         self.H_nom = np.array([float(H_nom[0]), float(H_nom[1])])
         self._nhx, self._nhy = float(H_nom[0]), float(H_nom[1])
 
-    def step(self, time: float, state: np.ndarray,
-             measurement: TargetMeasurement | None) -> SteeringCommand:
-        """The tension for the latest measurement (held until the next one)."""
-        if self._new(measurement):
-            self.last_stamp = measurement.stamp
-            if not self._hold(time, measurement, state):
-                t0 = _time.perf_counter()
-                xi, hx, hy = self._flight_state(state)
-                if not math.isfinite(self.t_throw):
-                    self.start(time, xi, (hx, hy))
-                tx, ty = self._aim(time, measurement)
-                ty = max(ty, self.y_ground)  # a measured target below the ground is on it
-                u, bits = self.solve(time, xi, hx, hy, tx, ty)
-                u = float(u)
-                self.u_last = u
-                self.status = status_words(bits)
-                self.tf_pred = float(self.out[5])
-                self.history.append(StepRecord(time, (tx, ty), u, self.status,
-                                               _time.perf_counter() - t0,
-                                               (float(self.out[1]), float(self.out[2]),
-                                                float(self.out[9]), float(self.out[7]))))
-                self.prev_meas = measurement
-        return SteeringCommand(self.u_last, False, math.inf)
+    def _decide(self, time: float, xi: tuple[float, ...], hx: float, hy: float,
+                meas: TargetMeasurement) -> tuple[tuple[float, float], float, tuple]:
+        if not math.isfinite(self.t_throw):
+            self.start(time, xi, (hx, hy))
+        tx, ty = self._aim(time, meas)
+        u, bits = self.solve(time, xi, hx, hy, tx, ty)
+        self.u_last = u = float(u)
+        self.status = status_words(bits)
+        self.tf_pred = float(self.out[5])
+        self.prev_meas = meas
+        return (tx, ty), u, (float(self.out[1]), float(self.out[2]), float(self.out[9]),
+                             float(self.out[7]))
 
     def _aim(self, time: float, meas: TargetMeasurement) -> tuple[float, float]:
-        tx, ty = meas.position
+        tx, ty = self._ground_target(meas)
         prev = self.prev_meas
         if self.lead and prev is not None and meas.stamp > prev.stamp and \
                 math.isfinite(self.tf_pred) and _finite_measurement(prev):
@@ -323,21 +345,12 @@ class ResolveController(_Base):
         self.failures += 1
         return self.u_last, f"solve_failed_hold ({res.return_status})"
 
-    def step(self, time: float, state: np.ndarray,
-             measurement: TargetMeasurement | None) -> SteeringCommand:
-        """The re-solved tension for the latest measurement (held until the next one)."""
-        if self._new(measurement):
-            self.last_stamp = measurement.stamp
-            if not self._hold(time, measurement, state):
-                t0 = _time.perf_counter()
-                xi, hx, hy = self._flight_state(state)
-                tx, ty = measurement.position
-                ty = max(ty, self.y_ground)  # a measured target below the ground is on it
-                u, self.status = self.solve(time, xi, hx, hy, tx, ty)
-                self.u_last = u
-                self.history.append(StepRecord(time, (tx, ty), u, self.status,
-                                               _time.perf_counter() - t0))
-        return SteeringCommand(self.u_last, False, math.inf)
+    def _decide(self, time: float, xi: tuple[float, ...], hx: float, hy: float,
+                meas: TargetMeasurement) -> tuple[tuple[float, float], float, tuple]:
+        tx, ty = self._ground_target(meas)
+        u, self.status = self.solve(time, xi, hx, hy, tx, ty)
+        self.u_last = u
+        return (tx, ty), u, ()
 
 
 def make_controller(name: str, P: np.ndarray, dt: float, values: dict[str, Any],
