@@ -13,6 +13,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from castopt.errors import ParameterError
 
 _REQUIRED = object()
@@ -217,3 +219,29 @@ def parse_overrides(items: Sequence[str] | None) -> dict[str, str]:
             raise ParameterError("--set", f"empty key in {item!r}")
         out[key] = value.strip()
     return out
+
+
+def finite_vector(value: Any, size: int, field: str, what: str = "") -> np.ndarray:
+    """``value`` as a flat float array of ``size`` finite numbers, else :class:`ParameterError`.
+
+    Parameters
+    ----------
+    value
+        Anything ``numpy.asarray`` turns into numbers.
+    size
+        Expected number of entries.
+    field
+        Name of the input in the error message.
+    what
+        What the entries are, for the message (e.g. ``"x, y"``).
+    """
+    try:
+        a = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        a = None
+    label = f" ({what})" if what else ""
+    if a is None or a.shape != (size,):
+        raise ParameterError(field, f"expected {size} finite numbers{label}, got {value!r}")
+    if not np.all(np.isfinite(a)):
+        raise ParameterError(field, f"must be finite (no NaN or inf){label}, got {a.tolist()}")
+    return a

@@ -33,6 +33,7 @@ from scipy.integrate import solve_ivp
 
 from castopt.core.jit import jit
 from castopt.errors import CastoptError, ParameterError
+from castopt.params import finite_vector
 
 
 class BrakingError(CastoptError, ValueError):
@@ -169,6 +170,10 @@ def _state(state: object, field: str = "state") -> np.ndarray:
     return s
 
 
+def _point(v: object, field: str) -> np.ndarray:
+    return finite_vector(v, 2, field, "x, y")
+
+
 def _positive(value: float, field: str) -> float:
     if not (math.isfinite(value) and value > 0.0):
         raise ParameterError(field, f"must be > 0, got {value!r}")
@@ -248,8 +253,8 @@ def solve_braking(state: object, H: object, target: object, g: float = 9.81,
     s = _state(state)
     if s.ndim != 1:
         raise ParameterError("state", "one state (x, y, xd, yd) expected")
-    Hx, Hy = (float(v) for v in _finite2(H, "H"))
-    tx, ty = (float(v) for v in _finite2(target, "target"))
+    Hx, Hy = (float(v) for v in _point(H, "H"))
+    tx, ty = (float(v) for v in _point(target, "target"))
     g = _positive(g, "g")
     if s[1] < y_ground:
         raise ParameterError("state.y", f"must be >= the ground height {y_ground} m, got {s[1]}")
@@ -283,13 +288,6 @@ def braking_time(state: object, H: object, target: object, g: float = 9.81,
     if not sol.reachable:
         raise BrakingError(sol.reason, sol.message)
     return sol.t_b
-
-
-def _finite2(v: object, field: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (2,) or not np.all(np.isfinite(a)):
-        raise ParameterError(field, f"expected two finite numbers, got {v!r}")
-    return a
 
 
 @dataclass(frozen=True)
@@ -336,8 +334,8 @@ def circle_swing(state: object, H: object, target: object, g: float = 9.81,
         Tether length; defaults to ``|p - H|``.
     """
     s = _state(state)
-    Hx, Hy = (float(v) for v in _finite2(H, "H"))
-    tx, ty = (float(v) for v in _finite2(target, "target"))
+    Hx, Hy = (float(v) for v in _point(H, "H"))
+    tx, ty = (float(v) for v in _point(target, "target"))
     g = _positive(g, "g")
     rx, ry = s[0] - Hx, s[1] - Hy
     L = math.hypot(rx, ry) if length is None else _positive(length, "length")

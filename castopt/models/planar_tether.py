@@ -31,6 +31,7 @@ import numpy as np
 
 from castopt.core import planar_tether as kernels
 from castopt.errors import ParameterError
+from castopt.params import finite_vector
 
 try:  # Eqs. 6-7 from the planar manipulator's numba kernels when that module is installed
     from castopt.core.planar_manipulator import departure_point as _pm_departure_point
@@ -43,20 +44,12 @@ except ImportError:  # pragma: no cover - the local evaluation below is then use
 # ----------------------------------------------------------------------------- validation
 def check_state(xi: object, field: str = "state") -> np.ndarray:
     """Return ``xi`` as a float array of 4 finite numbers or raise :class:`ParameterError`."""
-    a = np.asarray(xi, dtype=float).reshape(-1)
-    if a.shape != (4,):
-        raise ParameterError(field, f"expected 4 numbers (x, y, xd, yd), got {a.size}")
-    if not np.all(np.isfinite(a)):
-        raise ParameterError(field, f"must be finite (no NaN or inf), got {a.tolist()}")
-    return a
+    return finite_vector(xi, 4, field, "x, y, xd, yd")
 
 
 def check_point(p: object, field: str) -> np.ndarray:
     """Return ``p`` as two finite floats or raise :class:`ParameterError`."""
-    a = np.asarray(p, dtype=float).reshape(-1)
-    if a.shape != (2,) or not np.all(np.isfinite(a)):
-        raise ParameterError(field, f"expected two finite numbers (x, y), got {p!r}")
-    return a
+    return finite_vector(p, 2, field, "x, y")
 
 
 @dataclass(frozen=True)
@@ -164,12 +157,8 @@ def throw_state_from_joints(q: object, qd: object, x_base: float = 0.0, y_base: 
     x_base, y_base, a1
         Base position and link length [m] (Table II).
     """
-    qa = np.asarray(q, dtype=float).reshape(-1)
-    qda = np.asarray(qd, dtype=float).reshape(-1)
-    if qa.shape != (3,) or not np.all(np.isfinite(qa)):
-        raise ParameterError("throw.q", f"expected 3 finite joint values, got {q!r}")
-    if qda.shape != (3,) or not np.all(np.isfinite(qda)):
-        raise ParameterError("throw.qd", f"expected 3 finite joint rates, got {qd!r}")
+    qa = finite_vector(q, 3, "throw.q", "joint values")
+    qda = finite_vector(qd, 3, "throw.qd", "joint rates")
     if qa[2] <= 0.0:
         raise ParameterError("throw.q3", f"tether length must be > 0 m, got {qa[2]!r}")
     for name, v in (("x_base", x_base), ("y_base", y_base), ("a1", a1)):
