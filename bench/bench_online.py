@@ -60,6 +60,20 @@ def compiled_loop(tab_f, tab_i, qs, xis, Hs, nHs, targets, n_calls, times, us, w
         us[k] = work[ok.W_OUT]
 
 
+@jit
+def gauss_newton_loop(xis, Hs, targets, u0s, m, g, h, u_max, tol_x, n_calls, times, us, out):
+    """The baseline without the table: the kernel's Gauss-Newton from the tension flown so far."""
+    ts = np.zeros(2, dtype=np.int64)
+    n = xis.shape[0]
+    for k in range(n_calls):
+        i = k % n
+        t0 = _now(ts)
+        u, _, _, _ = ok.gauss_newton(xis[i], u0s[i], Hs[i, 0], Hs[i, 1], targets[i, 0],
+                                     targets[i, 1], m, g, 0.0, 2.0, h, u_max, 100000, tol_x, out)
+        times[k] = _now(ts) - t0
+        us[k] = u
+
+
 def _cases(table, n, rng):
     m, g = table.meta["m"], table.meta["g"]
     x0s = table.axes[0]
@@ -88,7 +102,8 @@ def _cases(table, n, rng):
                              table.valid, q, np.empty(3), np.empty(ok.ROW_SIZE),
                              np.zeros(3, dtype=np.int64), np.zeros(3)) != 0:
             continue
-        cases.append({"x0": x0, "H": H, "tau": tau, "xi": xi.copy(), "target": (x0 + dx2, 0.0)})
+        cases.append({"x0": x0, "H": H, "tau": tau, "xi": xi.copy(), "target": (x0 + dx2, 0.0),
+                      "u_prev": u1})
     return cases
 
 
@@ -170,6 +185,37 @@ def main(quick: bool = False, controller: dict | None = None) -> None:
     work = (np.empty(ok.WORK_SIZE), np.zeros(3, dtype=np.int64))
     compiled_loop(*args, 100, times, us, *work)
     compiled_loop(*args, n_calls, times, us, *work)
+    # what the table buys: the table + correction alone (no flight), and the kernel's
+    # Gauss-Newton without the table (from the tension flown so far, 200 RK4 steps per 2 s)
+    table_only = VariationalController(P, table, u_max, budget_steps=0, outside_budget_steps=0)
+    t_tab = np.empty(n_calls)
+    u_tab = np.empty(n_calls)
+    args_tab = (table_only.tab_f, table_only.tab_i, qs, xis, Hs, nHs, targets)
+    compiled_loop(*args_tab, 100, t_tab, u_tab, *work)
+    compiled_loop(*args_tab, n_calls, t_tab, u_tab, *work)
+    u0s = np.array([c["u_prev"] for c in cases])
+    t_gn = np.empty(n_calls)
+    u_gn = np.empty(n_calls)
+    gn_args = (xis, Hs, targets, u0s, m, g, 0.01, u_max, ctrl.tol_x)
+    gauss_newton_loop(*gn_args, 100, t_gn, u_gn, np.empty(9))
+    gauss_newton_loop(*gn_args, n_calls, t_gn, u_gn, np.empty(9))
+    t_gc = np.empty(n_calls)
+    u_gc = np.empty(n_calls)
+    gc_args = (xis, Hs, targets, u0s, m, g, ctrl.h, u_max, ctrl.tol_x)
+    gauss_newton_loop(*gc_args, 100, t_gc, u_gc, np.empty(9))
+    gauss_newton_loop(*gc_args, n_calls, t_gc, u_gc, np.empty(9))
+
+    def within_of(u_case):
+        mv = np.array([_miss(c["xi"], c["H"], u, c["target"], m, g)
+                       for c, u in zip(cases, u_case, strict=True)])
+        return float(np.mean(np.abs(mv - miss_r) <= 1e-3))
+
+    within_tab = within_of(u_tab[:n_cases])
+    within_gn = within_of(u_gn[:n_cases])
+    within_gc = within_of(u_gc[:n_cases])
+    d_tab = distribution(list(1e6 * t_tab))
+    d_gn = distribution(list(1e6 * t_gn))
+    d_gc = distribution(list(1e6 * t_gc))
     d_py = distribution([1e6 * x for x in t_py])
     d_c = distribution(list(1e6 * times))
     d_r = distribution([1e6 * x for x in t_res])
@@ -183,9 +229,20 @@ def main(quick: bool = False, controller: dict | None = None) -> None:
         ["variational step, compiled loop", n_calls, d_c["median"], d_c["p99"], d_c["max"],
          d_r["median"] / d_c["median"]],
         ["CasADi/IPOPT re-solve (baseline)", n_cases, d_r["median"], d_r["p99"], d_r["max"], 1.0],
+        ["table + correction only, no flight (compiled)", n_calls, d_tab["median"], d_tab["p99"],
+         d_tab["max"], d_r["median"] / d_tab["median"]],
+        ["numba Gauss-Newton without the table, 10 ms steps (compiled)", n_calls,
+         d_gn["median"], d_gn["p99"], d_gn["max"], d_r["median"] / d_gn["median"]],
+        [f"numba Gauss-Newton without the table, {ctrl.h * 1e3:g} ms steps (compiled)", n_calls,
+         d_gc["median"], d_gc["p99"], d_gc["max"], d_r["median"] / d_gc["median"]],
     ]
     notes = f"""
 Latency in microseconds after warm-up; ratio = re-solve median / this median (same run).
+The last three rows show what the table buys: the table and the closed-form correction alone
+(within 1 mm of the re-solve's miss on {100 * within_tab:.1f}% of the cases), and the kernel's
+Gauss-Newton without the table, from the tension flown before the target moved, to the same
+tolerance, with 10 ms RK4 steps (200 per 2 s; {100 * within_gn:.1f}%) and with the
+controller's {ctrl.h * 1e3:g} ms steps ({100 * within_gc:.1f}%).
 
 Accuracy over {n_cases} random in-domain cases (terminal miss of each tension on a 1 ms reference
 flight): |miss_variational - miss_resolve| <= 1 mm on {100 * within:.2f}% of the cases.
@@ -209,6 +266,10 @@ RK4 steps spent: mean {np.mean(steps_var):.1f}, p99 {np.quantile(steps_var, 0.99
                    "miss_resolve_mm": d_mr, "not_worse_fraction": not_worse,
                    "converged_fraction": converged, "budget_steps": ctrl.budget_steps,
                    "h": ctrl.h, "tol_x": ctrl.tol_x,
-                   "rk4_steps": distribution(list(steps_var))}, notes)
+                   "rk4_steps": distribution(list(steps_var)), "table_only": d_tab,
+                   "within_1mm_table_only": within_tab, "gauss_newton_no_table": d_gn,
+                   "within_1mm_gauss_newton_no_table": within_gn,
+                   "gauss_newton_no_table_coarse": d_gc,
+                   "within_1mm_gauss_newton_no_table_coarse": within_gc}, notes)
     print(notes)
     print(rows)
