@@ -69,8 +69,23 @@ def test_other_mass_and_force(model):
 
 
 def test_too_few_crossings_allowed_is_reported_not_hidden():
-    # (1, 0) -> 0.5 needs a crossing; with none allowed no candidate exists that converges
-    model = OneCable(max_crossings=0)
+    # (1, 0) -> 0.5 needs two crossings; with none allowed no candidate exists that converges
+    model = OneCable(max_crossings=0, crossings_limit=0)
     result = model.numeric(1.0, 0.0, 0.5, raise_on_failure=False)
     assert not result.success
     assert result.candidates[0][0] != "success"
+
+
+def test_search_goes_past_max_crossings_while_the_best_has_the_most():
+    # a fast start near the origin against a close target: the optimum crosses x = 0 six times
+    exact = solve_time_optimal(0.3067, -6.5661, 0.0045)
+    sides = [a.side for a in exact.arcs]
+    assert sum(a != b for a, b in zip(sides, sides[1:], strict=False)) == 6
+    result = OneCable(max_crossings=4).numeric(0.3067, -6.5661, 0.0045)
+    assert result.success and max(result.candidates) == 8
+    assert result.tf == pytest.approx(exact.tf, rel=1e-8)
+    assert result.arc_sequence() == exact.arc_sequence()
+    # a search capped below the optimum's crossings says so instead of claiming success
+    capped = OneCable(max_crossings=4, crossings_limit=4).numeric(0.3067, -6.5661, 0.0045)
+    assert capped.status == "iteration_limit" and not capped.success
+    assert capped.tf > exact.tf

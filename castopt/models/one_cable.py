@@ -58,8 +58,12 @@ SCHEMA = Schema(
             "substeps": Field("int", 1, lower=1, upper=100, doc="RK4 steps per interval"),
             "tf_max": Field("float", 100.0, lower=0.0, lower_open=True, unit="s",
                             doc="upper bound of the final time"),
-            "max_crossings": Field("int", 4, lower=0, upper=8,
-                                   doc="largest number of crossings of x = 0 tried"),
+            "max_crossings": Field("int", 4, lower=0, upper=64,
+                                   doc="crossings of x = 0 tried first (the search goes on past "
+                                       "them while the fastest solution has the most crossings "
+                                       "tried, or none converged)"),
+            "crossings_limit": Field("int", 16, lower=0, upper=64,
+                                     doc="most crossings of x = 0 ever tried"),
             "tol": Field("float", 1e-9, lower=1e-14, upper=1e-2, doc="IPOPT tolerance"),
         },
     },
@@ -130,7 +134,7 @@ class OneCable:
         Mass [kg], > 0.
     u_max
         Largest tension [N], > 0.
-    N, substeps, tf_max, max_crossings, tol
+    N, substeps, tf_max, max_crossings, crossings_limit, tol
         Solver settings (see ``problems/one_cable.toml``).
     refine_margin
         Candidates whose grid tf exceeds the best grid tf by more than this fraction are not
@@ -143,6 +147,7 @@ class OneCable:
     substeps: int = 1
     tf_max: float = 100.0
     max_crossings: int = 4
+    crossings_limit: int = 16
     tol: float = 1e-9
     refine_margin: float = 0.02
     _problems: dict[tuple[int, ...], OptimalControlProblem] = field(default_factory=dict,
@@ -154,7 +159,7 @@ class OneCable:
     def __post_init__(self) -> None:
         SCHEMA.sections["model"]["m"].check("m", self.m)
         SCHEMA.sections["model"]["u_max"].check("u_max", self.u_max)
-        for key in ("N", "substeps", "tf_max", "max_crossings", "tol"):
+        for key in ("N", "substeps", "tf_max", "max_crossings", "crossings_limit", "tol"):
             SCHEMA.sections["solver"][key].check(f"solver.{key}", getattr(self, key))
 
     @classmethod
@@ -212,12 +217,15 @@ class OneCable:
                 ipopt=IpoptOptions(tol=self.tol, max_iter=3000))
         return self._method
 
-    def side_sequences(self, x0: float, v0: float, xt: float) -> list[tuple[int, ...]]:
-        """Admissible side sequences with up to ``max_crossings`` crossings of ``x = 0``."""
+    def side_sequences(self, x0: float, v0: float, xt: float, low: int = 0,
+                       high: int | None = None) -> list[tuple[int, ...]]:
+        """Admissible side sequences with ``low`` to ``high`` (default ``max_crossings``, at most
+        ``crossings_limit``) crossings of ``x = 0``."""
         first = int(np.sign(x0)) if x0 != 0 else int(np.sign(v0))
         last = int(np.sign(xt))
+        high = self.max_crossings if high is None else high
         out = []
-        for crossings in range(self.max_crossings + 1):
+        for crossings in range(low, min(high, self.crossings_limit) + 1):
             sides = tuple(first * (-1) ** k for k in range(crossings + 1))
             if sides[-1] == last:
                 out.append(sides)
@@ -259,8 +267,14 @@ class OneCable:
                 raise_on_failure: bool = True) -> OneCableResult:
         """Minimum time by multiple shooting on phases split at ``x = 0``, then refinement.
 
-        Every admissible number of crossings is solved; each converged grid solution is refined
-        to exact switching times; the fastest refined solution wins.
+        Every admissible number of crossings up to ``max_crossings`` is solved; each converged
+        grid solution that can still win is refined to exact switching times; the fastest
+        refined solution wins. While the winner has the most crossings tried, the next
+        admissible count is tried too, up to ``crossings_limit``: the number of crossings of
+        the optimum is not bounded (it grows as the start nears the origin or the energy grows
+        against the target distance). When nothing converged, one more count is tried. A winner
+        still at the limit is reported as ``iteration_limit`` (a faster solution with more
+        crossings may exist).
 
         Raises
         ------
@@ -272,24 +286,41 @@ class OneCable:
         best: tuple[float, Solution, Solution, tuple[int, ...]] | None = None
         candidates: dict[int, tuple[str, float]] = {}
         grids: list[tuple[Solution, tuple[int, ...]]] = []
+        refined_counts: set[int] = set()
         last_grid: Solution | None = None
-        for sides in self.side_sequences(x0, v0, xt):
-            grid = self.method.transcribe(self.problem(sides)).solve(
-                params, self.guess(sides, x0, v0, xt), raise_on_failure=False)
-            last_grid = grid
-            candidates[len(sides) - 1] = (grid.status.value, grid.tf)
-            if grid.success:
-                grids.append((grid, sides))
-        # The grid tf is within about a percent of the refined one: refine only candidates
-        # that can still win (the others keep their grid status and tf in `candidates`).
-        best_grid = min((g.tf for g, _ in grids), default=math.inf)
-        for grid, sides in sorted(grids, key=lambda gs: gs[0].tf):
-            if grid.tf > best_grid * (1 + self.refine_margin):
-                continue
-            refined = self._refinement.refine(self.problem(sides), grid, raise_on_failure=False)
-            candidates[len(sides) - 1] = (refined.status.value, refined.tf)
-            if refined.success and (best is None or refined.tf < best[0] - 1e-12 * refined.tf):
-                best = (refined.tf, grid, refined, sides)
+        # at least one admissible count (the parity of the crossings is fixed by the sides)
+        batch = self.side_sequences(x0, v0, xt, 0, max(self.max_crossings, 1))
+        top = -1
+        extended = False
+        while batch:
+            for sides in batch:
+                grid = self.method.transcribe(self.problem(sides)).solve(
+                    params, self.guess(sides, x0, v0, xt), raise_on_failure=False)
+                last_grid = grid
+                candidates[len(sides) - 1] = (grid.status.value, grid.tf)
+                if grid.success:
+                    grids.append((grid, sides))
+            top = len(batch[-1]) - 1
+            # The grid tf is within about a percent of the refined one: refine only candidates
+            # that can still win (the others keep their grid status and tf in `candidates`).
+            best_grid = min((g.tf for g, _ in grids), default=math.inf)
+            for grid, sides in sorted(grids, key=lambda gs: gs[0].tf):
+                if grid.tf > best_grid * (1 + self.refine_margin) or \
+                        len(sides) - 1 in refined_counts:
+                    continue
+                refined_counts.add(len(sides) - 1)
+                refined = self._refinement.refine(self.problem(sides), grid,
+                                                  raise_on_failure=False)
+                candidates[len(sides) - 1] = (refined.status.value, refined.tf)
+                if refined.success and (best is None or
+                                        refined.tf < best[0] - 1e-12 * refined.tf):
+                    best = (refined.tf, grid, refined, sides)
+            if best is not None and len(best[3]) - 1 < top:
+                break
+            if best is None and extended:
+                break  # nothing converged, and one more crossing did not help either
+            extended = True
+            batch = self.side_sequences(x0, v0, xt, top + 1, top + 2)
         if best is None:
             if raise_on_failure:
                 raise SolveError(f"one_cable: no candidate converged for x0={x0}, v0={v0}, "
@@ -298,13 +329,15 @@ class OneCable:
             return OneCableResult(last_grid.status, math.nan, (), (), (), last_grid, last_grid,
                                   candidates)
         tf, grid, refined, sides = best
+        status = refined.status
+        if len(sides) - 1 == top and top + 2 > self.crossings_limit:
+            status = SolveStatus.ITERATION_LIMIT  # the search could not go past the winner
         arcs = self.arcs_of(refined, sides)
         switching = tuple(b.t_start for a, b in zip(arcs, arcs[1:], strict=False)
                           if a.level != b.level)
         crossings = tuple(float(np.sum(refined.phase_durations[:k + 1]))
                           for k in range(len(sides) - 1))
-        return OneCableResult(refined.status, tf, arcs, switching, crossings, grid, refined,
-                              candidates)
+        return OneCableResult(status, tf, arcs, switching, crossings, grid, refined, candidates)
 
     def arcs_of(self, refined: Solution, sides: tuple[int, ...]) -> tuple[Arc, ...]:
         """Convert refined control arcs to :class:`castopt.analytic.one_cable.Arc`."""
