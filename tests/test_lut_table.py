@@ -160,3 +160,13 @@ def test_check_command_passes_a_good_table_and_fails_a_bad_one(table_path, tmp_p
     assert not report["ok"] and len(report["problems"]) >= 2
     assert cli_main(["lut", "info", str(table_path), "--json"]) == 0
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("name", ["one_cable", "planar_steering", "davide", "planar_online"])
+def test_committed_tables_match_their_specs(name):
+    # a change of a problem schema, file or adapter changes the spec's digest: the committed
+    # table must then be rebuilt (the command is in its .toml), or loading it fails here
+    from castopt.lut.spec import SPEC_DIR
+
+    table = LookupTable.load(SPEC_DIR / f"{name}.h5", expect=load_spec(name))
+    assert table.n_points > 0 and table.attrs["digest"] == load_spec(name).digest()
