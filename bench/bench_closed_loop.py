@@ -27,7 +27,7 @@ def main(quick: bool = False) -> None:
     reps = 5 if quick else 20
     rows, figs = [], {}
     for name in ("impulse", "variational", "resolve"):
-        rtf, rtf_cpu, ctrl_t, sim_t = [], [], [], []
+        rtf, rtf_cpu, ctrl_t, sim_t, decisions = [], [], [], [], []
         for k in range(reps if name != "resolve" else max(3, reps // 4)):
             m = TargetMotion((1.8, 0.0), "constant_velocity", speed=0.5)
             cam = Camera(m, 0.0625, 0.02, 0.004, seed=k)
@@ -35,18 +35,29 @@ def main(quick: bool = False) -> None:
             s = ClosedLoop(v, c, m, cam).run().summary
             if k == 0:
                 continue  # first run of each controller loads its kernels / builds its NLP
+            # compute time of each decision (new measurement -> command), the first one
+            # (throw matching, first solve) apart
+            times = [r.compute_s for r in c.history if r.compute_s > 0]
+            decisions.append((times[0], times[1:]))
             rtf.append(s["real_time_factor"])
             rtf_cpu.append(s["real_time_factor_cpu"])
             ctrl_t.append(s["controller_time"])
             sim_t.append(s["simulated_time"])
         d, dc = distribution(rtf), distribution(rtf_cpu)
-        figs[name] = {"rtf_wall": d, "rtf_cpu": dc, "controller_time_s": distribution(ctrl_t)}
+        first = distribution([1e6 * f for f, _ in decisions])
+        later = distribution([1e6 * t for _, ts in decisions for t in ts])
+        figs[name] = {"rtf_wall": d, "rtf_cpu": dc, "controller_time_s": distribution(ctrl_t),
+                      "first_decision_us": first, "later_decisions_us": later}
         rows.append([name, float(np.mean(sim_t)), d["median"], d["p10"], dc["median"],
-                     float(np.median(ctrl_t)) * 1e3])
+                     float(np.median(ctrl_t)) * 1e3, first["median"], later["median"],
+                     later["p99"]])
     notes = ("Each cast simulates about 5.2 s (4.6 s of startup swing, ~0.7 s of flight). The "
              "machine is shared with other work; the CPU-time factor is the less load-dependent "
-             "figure.")
+             "figure. Decision = one call of the controller with a new measurement, timed by the "
+             "controller (joint state to flight state, the solve, status and record): the first "
+             "of a cast (throw matching, cold start) and the later ones.")
     write_results("closed_loop", "Closed loop: real-time factor including the controller",
                   ["controller", "simulated s", "RTF wall median", "RTF wall p10",
-                   "RTF CPU median", "controller ms per cast"], rows, figs, notes)
+                   "RTF CPU median", "controller ms per cast", "first decision [us]",
+                   "later decisions median [us]", "later decisions p99 [us]"], rows, figs, notes)
     print(rows)

@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from castopt.core import online as ok
 from castopt.core import planar_tether as pt
@@ -221,3 +223,43 @@ def test_online_step_does_not_allocate():
     assert r.returncode == 0, r.stderr
     one, many = (int(v) for v in r.stdout.split())
     assert many == one
+
+
+def test_gauss_newton_budget_counts_every_flight_and_a_nan_start_is_not_converged():
+    out = np.empty(9)
+    code = ok.flight_u(XI, 0.0, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0, 0.032, out)
+    first = int(out[8])
+    # a budget below one flight: the first flight only, the step from it unverified
+    u, it, spent, state = ok.gauss_newton(XI, 0.0, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0, 0.032,
+                                          2.0, 5, 1e-9, out)
+    assert code >= 0 and spent == first and state == 0 and it == 1 and 0.0 < u <= 2.0
+    # a later flight starts only if the longest flight so far still fits: the budget is
+    # exceeded at most by how much one flight is longer than that (bounded by the horizon)
+    longest = math.ceil(3.0 / 0.032) + 8
+    for budget in (2 * first, 3 * first + 1, 10 * first):
+        *_, spent, state = ok.gauss_newton(XI, 0.0, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0,
+                                           0.032, 10.0, budget, 1e-12, out)
+        assert spent <= budget + longest - first
+    u, *_, state = ok.gauss_newton(XI, math.nan, H[0], H[1], 1.8, 0.0, M, G, 0.0, 3.0, 0.032,
+                                   2.0, 1000, 1e-9, out)
+    assert math.isfinite(u) and 0.0 <= u <= 2.0 and state == 1
+    assert math.hypot(out[0] - 1.8, out[1]) < 1e-6
+
+
+@given(x=st.floats(-0.5, 1.5), y=st.floats(0.05, 2.0), vx=st.floats(-4, 4),
+       vy=st.floats(-4, 4), u=st.floats(0.0, 10.0), h=st.sampled_from([0.004, 0.032, 0.05]),
+       tx=st.floats(0.5, 2.5))
+def test_terminal_point_satisfies_its_event_equation(x, y, vx, vy, u, h, tx):
+    # the time and the state a located event returns belong together: a ground contact is on
+    # the ground, an interior closest approach has (p - p_t) . v = 0
+    xi = np.array([x, y, vx, vy])
+    if math.hypot(x - H[0], y - H[1]) < 0.05:
+        return
+    out = np.empty(9)
+    code = ok.flight_u(xi, u, H[0], H[1], tx, 0.0, M, G, 0.0, 2.0, h, out)
+    assert code >= 0 and np.all(np.isfinite(out))
+    if code == ok.END_GROUND:
+        assert abs(out[1]) <= 1e-9
+    elif code == ok.END_INTERIOR:
+        scale = math.hypot(out[0] - tx, out[1]) * math.hypot(out[6], out[7]) + 1e-12
+        assert abs((out[0] - tx) * out[6] + out[1] * out[7]) <= 1e-9 * max(scale, 1.0)

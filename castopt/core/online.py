@@ -58,6 +58,7 @@ ST_CONVERGED = 16     # Newton refinement converged (|du| below tolerance)
 ST_BUDGET = 32        # the refinement budget ended before convergence
 ST_NONFINITE = 64     # a non-finite intermediate value was met; the last finite tension is kept
 ST_FLIGHT_FAIL = 128  # the flight could not be evaluated (start at H, below ground, ...)
+ST_STALLED = 256      # the refinement found no descent (zero or non-finite d pf/du, halvings)
 
 
 @jit
@@ -99,6 +100,12 @@ def _rk4(z: tuple, k1: tuple, h: float, u: float, hx: float, hy: float, m: float
 
 
 @jit
+def _radial_speed(z: tuple, hx: float, hy: float) -> float:
+    dx, dy = z[0] - hx, z[1] - hy
+    return (dx * z[2] + dy * z[3]) / math.sqrt(dx * dx + dy * dy)
+
+
+@jit
 def _event(kind: int, z: tuple, k: tuple, tx: float, ty: float, y_ground: float) -> tuple:
     """Event function and its time derivative: ``phi = (p - p_t) . v`` (kind 0, closest
     approach) or ``y - y_ground`` (kind 1, ground contact)."""
@@ -112,15 +119,24 @@ def _event(kind: int, z: tuple, k: tuple, tx: float, ty: float, y_ground: float)
 def _locate(kind: int, z: tuple, k1: tuple, zn: tuple, kn: tuple, hh: float, u: float,
             hx: float, hy: float, m: float, g: float, tx: float, ty: float,
             y_ground: float) -> tuple:
-    """Sub-step length in ``(0, hh]`` where the event function changes sign, and the state there.
+    """Sub-step length in ``[0, hh]`` where the event function changes sign, the state there and
+    the number of RK4 sub-steps spent.
 
     The root of the step's cubic Hermite interpolant of the event function (values and
-    derivatives at both ends; error O(h^4)) is the first guess; safeguarded Newton steps on the
-    exact RK4 sub-step from ``z`` then converge in one or two sub-steps (the root is that of the
-    RK4 sub-step map, the same definition as :func:`castopt.core.planar_tether.flight_endpoint`).
+    derivatives at both ends; error O(h^4)) is the first guess; then Newton steps on the exact
+    RK4 sub-step from ``z`` (the root is that of the RK4 sub-step map, the definition of
+    :func:`castopt.core.planar_tether.flight_endpoint`), kept inside the sign-change bracket and
+    replaced by a bisection whenever one does not halve ``|f|`` (the trajectory's time
+    derivative used as the slope differs from the sub-step map's where the step is long
+    against the dynamics, near ``H``). Typically two sub-steps. The returned length and state
+    belong together. When a step holds several roots the one found may differ from the 24-state
+    kernel's (only with steps long against the dynamics).
     """
     f0, d0 = _event(kind, z, k1, tx, ty, y_ground)
     f1, d1 = _event(kind, zn, kn, tx, ty, y_ground)
+    if f0 == 0.0:
+        return 0.0, z, 0
+    tol = 1e-13 * (abs(f0) + abs(f1))
     d0 *= hh
     d1 *= hh
     s = f0 / (f0 - f1) if f0 != f1 else 0.5
@@ -137,25 +153,29 @@ def _locate(kind: int, z: tuple, k1: tuple, zn: tuple, kn: tuple, hh: float, u: 
         if not (0.0 < sn < 1.0):
             break
         s = sn
-    tau = s * hh
     lo, hi = 0.0, hh
+    tau = s * hh
     zt = zn
-    for _ in range(40):
+    f_prev = math.inf
+    n = 0
+    for _ in range(60):
         zt = _rk4(z, k1, tau, u, hx, hy, m, g)
+        n += 1
         f, d = _event(kind, zt, _rhs(zt, u, hx, hy, m, g), tx, ty, y_ground)
+        if abs(f) <= tol:
+            break
         if (f < 0.0) == (f0 < 0.0):
             lo = tau
         else:
             hi = tau
-        if abs(f) < 1e-15 or hi - lo < 1e-15:
+        if hi - lo <= 1e-15 * hh:
             break
-        tn = tau - f / d if d != 0.0 else 0.5 * (lo + hi)
-        if not (lo < tn < hi):
+        tn = tau - f / d if d != 0.0 else -1.0
+        if not (lo < tn < hi) or abs(f) > 0.5 * abs(f_prev):
             tn = 0.5 * (lo + hi)
-        if abs(tn - tau) < 1e-16:
-            break
+        f_prev = f
         tau = tn
-    return tau, zt
+    return tau, zt, n
 
 
 @jit
@@ -165,7 +185,8 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
 
     The augmented state lives in registers (tuples), the derivative at the end of a step is
     the next step's first stage, and events are located on the step's Hermite interpolant
-    refined on the exact RK4 sub-step (:func:`_locate`): about 70 ns per RK4 step.
+    refined on the exact RK4 sub-step (:func:`_locate`): about 100 ns per RK4 step, event
+    location included.
 
     Parameters
     ----------
@@ -175,7 +196,8 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
         Tension [N], departure point, target, mass, gravity, ground height, largest remaining
         flight time, RK4 step [s].
     out
-        (9,) written: ``x_f, y_f, dx_f/du, dy_f/du, tf, min_rdot, xd_f, yd_f, steps``.
+        (9,) written: ``x_f, y_f, dx_f/du, dy_f/du, tf, min_rdot, xd_f, yd_f, steps`` (RK4
+        steps and event-location sub-steps).
 
     Returns
     -------
@@ -201,36 +223,40 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
     steps = max(1, int(math.ceil(horizon / h - 1e-9)))
     hh = horizon / steps
     nstep = 0
+    nsub = 0  # RK4 sub-steps of the event location (counted with the steps)
     for k in range(steps):
         zn = _rk4(z, k1, hh, u, hx, hy, m, g)
         kn = _rhs(zn, u, hx, hy, m, g)
         nstep += 1
         phi1 = (zn[0] - tx) * zn[2] + (zn[1] - ty) * zn[3]
         if zn[1] < y_ground:
-            tau, ze = _locate(1, z, k1, zn, kn, hh, u, hx, hy, m, g, tx, ty, y_ground)
+            tau, ze, ns = _locate(1, z, k1, zn, kn, hh, u, hx, hy, m, g, tx, ty, y_ground)
+            nsub += ns
             phig = (ze[0] - tx) * ze[2] + (ze[1] - ty) * ze[3]
             if phi0 < 0.0 and phig > 0.0:
                 ke = _rhs(ze, u, hx, hy, m, g)
-                tc, zc = _locate(0, z, k1, ze, ke, tau, u, hx, hy, m, g, tx, ty, y_ground)
+                tc, zc, ns = _locate(0, z, k1, ze, ke, tau, u, hx, hy, m, g, tx, ty, y_ground)
+                nsub += ns
                 d = (zc[0] - tx) ** 2 + (zc[1] - ty) ** 2
                 if d < best_d:
-                    best, best_d, best_t, best_kind, best_rd = zc, d, t + tc, END_INTERIOR, min_rd
+                    best, best_d, best_t, best_kind = zc, d, t + tc, END_INTERIOR
+                    best_rd = min(min_rd, _radial_speed(zc, hx, hy))
+            min_rd = min(min_rd, _radial_speed(ze, hx, hy))
             d = (ze[0] - tx) ** 2 + (ze[1] - ty) ** 2
             if d < best_d:
                 best, best_d, best_t, best_kind, best_rd = ze, d, t + tau, END_GROUND, min_rd
             break
         if phi0 < 0.0 and phi1 >= 0.0:
-            tc, zc = _locate(0, z, k1, zn, kn, hh, u, hx, hy, m, g, tx, ty, y_ground)
+            tc, zc, ns = _locate(0, z, k1, zn, kn, hh, u, hx, hy, m, g, tx, ty, y_ground)
+            nsub += ns
             d = (zc[0] - tx) ** 2 + (zc[1] - ty) ** 2
             if d < best_d:
-                best, best_d, best_t, best_kind, best_rd = zc, d, t + tc, END_INTERIOR, min_rd
+                best, best_d, best_t, best_kind = zc, d, t + tc, END_INTERIOR
+                best_rd = min(min_rd, _radial_speed(zc, hx, hy))
         z, k1 = zn, kn
         t += hh
         phi0 = phi1
-        ddx, ddy = z[0] - hx, z[1] - hy
-        rd = (ddx * z[2] + ddy * z[3]) / math.sqrt(ddx * ddx + ddy * ddy)
-        if rd < min_rd:
-            min_rd = rd
+        min_rd = min(min_rd, _radial_speed(z, hx, hy))
         if k == steps - 1:
             d = (z[0] - tx) ** 2 + (z[1] - ty) ** 2
             if d < best_d:
@@ -258,7 +284,7 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
     out[5] = best_rd
     out[6] = vx
     out[7] = vy
-    out[8] = nstep
+    out[8] = nstep + nsub
     return best_kind
 
 
@@ -270,65 +296,79 @@ def gauss_newton(xi: np.ndarray, u0: float, hx: float, hy: float, tx: float, ty:
 
     Each iteration costs one :func:`flight_u` (plus at most three halvings when a step does not
     decrease ``J``). It stops when the next step would move the terminal point by less than
-    ``tol_x`` [m] (``|du| |d pf/du|``; that step is taken), at a bound whose gradient points
-    outwards, or when the next flight would exceed ``max_steps`` RK4 steps in total (the time
-    budget); then too the last Gauss-Newton step is taken without a verifying flight.
+    ``tol_x`` [m] (``|du| |d pf/du|``; that step is taken: its error is second order), at a
+    bound whose gradient points outwards, or when the budget ends. The budget: the first flight
+    always runs (it is the starting point); a later one only when the RK4 steps spent (event
+    sub-steps included) plus the longest flight so far fit in ``max_steps`` -- so the total
+    exceeds ``max_steps`` at most by how much one flight is longer than every flight before
+    it. When no flight fits, the Gauss-Newton step from the last flight is taken unverified;
+    when the budget ends during the halvings, the best tension flown is kept.
 
     Returns
     -------
     u, iterations, rk4_steps, state
-        The tension, Gauss-Newton iterations done, RK4 steps spent, and 1 converged / 0 budget
-        ended / -1 the flight could not be evaluated. ``out`` holds the last flight's result
-        (at ``u`` unless the budget ended: then at the tension before the unverified step).
+        The tension (finite, in ``[0, u_max]``; a non-finite ``u0`` starts at 0), the
+        Gauss-Newton iterations done, the RK4 steps spent, and the state: 1 converged, 0 budget
+        ended, 2 stalled (no descent direction -- ``d pf/du`` zero or not finite -- or four
+        halvings without a decrease), -1 the flight could not be evaluated. ``out`` holds the
+        flight at the kept tension (at the tension before the step when that step was taken
+        unverified).
     """
+    if not math.isfinite(u0):
+        u0 = 0.0
     u = min(max(u0, 0.0), u_max)
-    spent = 0
     code = flight_u(xi, u, hx, hy, tx, ty, m, g, y_ground, horizon, h, out)
     if code < 0:
         return u, 0, 0, -1
-    spent += int(out[8])
-    per = int(out[8]) + 1
+    spent = int(out[8])
+    per = spent
     j = (out[0] - tx) ** 2 + (out[1] - ty) ** 2
+    kept = (out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8])
     it = 0
+    state = 2
     while True:
-        rx, ry = out[0] - tx, out[1] - ty
-        bx, by = out[2], out[3]
+        rx, ry = kept[0] - tx, kept[1] - ty
+        bx, by = kept[2], kept[3]
         bb = bx * bx + by * by
-        if not (bb > 0.0) or not math.isfinite(bb):
-            return u, it, spent, 1
+        if not (bb > 0.0 and math.isfinite(bb) and math.isfinite(rx) and math.isfinite(ry)):
+            state = 2
+            break
         du = -(rx * bx + ry * by) / bb
         cand = min(max(u + du, 0.0), u_max)
         if abs(cand - u) * math.sqrt(bb) < tol_x:
-            # the step moves the terminal point by less than tol_x: take it without a
-            # verifying flight (its error is second order in a step this small)
-            if math.isfinite(cand):
-                u = cand
-            return u, it, spent, 1
+            u = cand
+            state = 1
+            break
         if spent + per > max_steps:
-            # no time for another flight: take the Gauss-Newton step unverified (quadratic
-            # convergence near the optimum); out still holds the flight at the previous u
-            if math.isfinite(cand):
-                u = cand
-            return u, it + 1, spent, 0
-        u_prev, j_prev = u, j
+            # no time for another flight: the step unverified (quadratic convergence near the
+            # optimum)
+            u = cand
+            it += 1
+            state = 0
+            break
         accepted = False
         for _ in range(4):
             code = flight_u(xi, cand, hx, hy, tx, ty, m, g, y_ground, horizon, h, out)
-            spent += int(out[8])
+            n = int(out[8])
+            spent += n
+            per = max(per, n)
             it += 1
             jc = (out[0] - tx) ** 2 + (out[1] - ty) ** 2
-            if code >= 0 and jc <= j_prev:
+            if code >= 0 and jc <= j:
                 u, j = cand, jc
+                kept = (out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7],
+                        out[8])
                 accepted = True
                 break
-            cand = 0.5 * (cand + u_prev)
+            cand = 0.5 * (cand + u)
             if spent + per > max_steps:
                 break
         if not accepted:
-            # restore the flight at the kept tension
-            flight_u(xi, u_prev, hx, hy, tx, ty, m, g, y_ground, horizon, h, out)
-            spent += int(out[8])
-            return u_prev, it, spent, 0 if spent + per > max_steps else 1
+            state = 0 if spent + per > max_steps else 2
+            break
+    for i in range(9):
+        out[i] = kept[i]
+    return u, it, spent, state
 
 
 @jit
@@ -402,6 +442,11 @@ def pack_table(axes: np.ndarray, offsets: np.ndarray, sizes: np.ndarray, values:
     offsets = np.asarray(offsets, dtype=np.int64)
     values = np.asarray(values, dtype=np.float64)
     n = int(np.prod(sizes))
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    if sizes.size != 3 or np.any(sizes < 1) or not np.array_equal(offsets, starts):
+        raise ValueError(f"pack_table: three axes (x0, tau, dx) with offsets = cumulative "
+                         f"sizes expected, got sizes {sizes.tolist()}, offsets "
+                         f"{offsets.tolist()} (the step's work arrays are 3 wide)")
     if values.shape != (n, ROW_SIZE) or np.asarray(valid).shape != (n,) or \
             np.asarray(cfg).shape != (CFG_SIZE,) or axes.size != int(sizes.sum()):
         raise ValueError("pack_table: the arrays do not fit the grid "
@@ -512,7 +557,7 @@ def variational_step(tab_f: np.ndarray, tab_i: np.ndarray, x: float, y: float, x
             status |= ST_FLIGHT_FAIL
         elif math.isfinite(ur):
             u = ur
-            status |= ST_CONVERGED if conv == 1 else ST_BUDGET
+            status |= ST_CONVERGED if conv == 1 else ST_BUDGET if conv == 0 else ST_STALLED
         else:
             status |= ST_NONFINITE
     else:

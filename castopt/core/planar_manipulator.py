@@ -226,6 +226,20 @@ def departure_point(q1: float, P: np.ndarray) -> tuple[float, float]:
 
 
 @jit
+def flight_state(x: np.ndarray, P: np.ndarray) -> tuple[bool, float, float, float, float,
+                                                         float, float]:
+    """``(finite, x_e, y_e, xd_e, yd_e, h_x, h_y)``: whether the joint state is finite, the
+    end-effector state (:func:`kinematics`) and the departure point (one call for the online
+    controllers)."""
+    for i in range(6):
+        if not math.isfinite(x[i]):
+            return False, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan
+    xe, ye, vx, vy = kinematics(x, P)
+    hx, hy = departure_point(x[0], P)
+    return True, xe, ye, vx, vy, hx, hy
+
+
+@jit
 def energy(x: np.ndarray, P: np.ndarray) -> float:
     """Total mechanical energy, potential datum at the ground ``y = 0``."""
     b11, b12, b13, b22, b33 = mass_matrix(x[1], x[2], P)

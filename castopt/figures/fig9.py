@@ -16,18 +16,25 @@ from castopt.problems import load_problem_file
 
 
 def make(overrides: dict[str, str] | None = None, quick: bool = False):
-    """Optimal tf(alpha0) for the distances of ``targets.distances`` (g from the file)."""
+    """Optimal tf(alpha0) for the distances of ``targets.distances`` (g from the file).
+
+    ``quick``: the middle distance only, 12 angles, no optimum (about 35 s instead of several
+    minutes); the sweep is continued between neighbouring angles in both modes.
+    """
     import matplotlib.pyplot as plt
 
     pf = load_problem_file("davide_3d", overrides)
     solver = DavideMinTime.from_file(pf)
     tg = pf.values["targets"]
     n = 12 if quick else 48
+    distances = list(tg["distances"])
+    if quick:  # one continued sweep (the middle distance) instead of rough ones for all
+        distances = [distances[len(distances) // 2]]
     fig, ax = plt.subplots(figsize=(7, 4.2))
     facts: dict[str, object] = {"g": solver.geom.g, "sweep_points": n, "distances": {}}
-    for d in tg["distances"]:
+    for d in distances:
         target = np.array([d, 0.0, tg["height"]])
-        sw = solver.sweep(target, n=n, continuation=not quick)
+        sw = solver.sweep(target, n=n, continuation=True)
         line, = ax.plot(sw.relative, sw.tf, "o-", ms=3, label=f"d = {d:g} m")
         entry: dict[str, object] = {"alpha0_relative": sw.relative.tolist(),
                                     "tf": [None if not np.isfinite(t) else float(t) for t in sw.tf],
@@ -48,8 +55,8 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
     ax.set_xlim(0, 2 * math.pi)
     ax.set_title(f"DAVIDE: optimal tf vs throwing angle (g = {solver.geom.g:g} m/s², "
                  f"u ∈ [0, {solver.geom.u_max:g}] N)"
-                 + ("\n[quick: 12 seeded angles, no continuation, local optima and failed "
-                    "angles show]" if quick else ""), fontsize=10)
+                 + (f"\n[quick: one distance, {n} angles, no optimum marked; full figure: "
+                    "castopt figures fig9]" if quick else ""), fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.castopt_facts = facts

@@ -22,6 +22,7 @@ status says ``measurement_nan_hold``.
 
 from __future__ import annotations
 
+import functools
 import math
 import time as _time
 from dataclasses import dataclass
@@ -57,9 +58,11 @@ _STATUS_WORDS = (
     (ok.ST_CLIPPED, "at_bound"),
     (ok.ST_NONFINITE, "nonfinite_kept_last"),
     (ok.ST_FLIGHT_FAIL, "flight_not_evaluable"),
+    (ok.ST_STALLED, "refined_stalled"),
 )
 
 
+@functools.lru_cache(maxsize=512)
 def status_words(bits: int) -> str:
     """Readable status of :func:`castopt.core.online.variational_step` bits."""
     words = []
@@ -90,16 +93,12 @@ class _Base:
     def _new(self, meas: TargetMeasurement | None) -> bool:
         return meas is not None and meas.stamp != self.last_stamp
 
-    def _hold(self, time: float, meas: TargetMeasurement | None, state: np.ndarray) -> bool:
-        """True (and the status set) when this measurement or state cannot be used."""
-        if not _finite_measurement(meas) or not np.all(np.isfinite(state)):
-            self.status = "measurement_nan_hold" if not _finite_measurement(meas) \
-                else "state_nan_hold"
-            self.nan_holds += 1
-            pos = meas.position if meas is not None else (math.nan, math.nan)
-            self.history.append(StepRecord(time, tuple(pos), self.u_last, self.status, 0.0))
-            return True
-        return False
+    def _hold(self, time: float, meas: TargetMeasurement | None, status: str) -> None:
+        """Keep the last command: this measurement (or the state) cannot be used."""
+        self.status = status
+        self.nan_holds += 1
+        pos = meas.position if meas is not None else (math.nan, math.nan)
+        self.history.append(StepRecord(time, tuple(pos), self.u_last, self.status, 0.0))
 
     def step(self, time: float, state: np.ndarray,
              measurement: TargetMeasurement | None) -> SteeringCommand:
@@ -111,12 +110,20 @@ class _Base:
         """
         if not self._finished() and self._new(measurement):
             self.last_stamp = measurement.stamp
-            if not self._hold(time, measurement, state):
+            if not _finite_measurement(measurement):
+                self._hold(time, measurement, "measurement_nan_hold")
+            else:
                 t0 = _time.perf_counter()
-                xi, hx, hy = self._flight_state(state)
-                target, tension, extra = self._decide(time, xi, hx, hy, measurement)
-                self.history.append(StepRecord(time, target, tension, self.status,
-                                               _time.perf_counter() - t0, extra))
+                x = state if isinstance(state, np.ndarray) and state.dtype == np.float64 \
+                    else np.asarray(state, dtype=float)
+                finite, xe, ye, vx, vy, hx, hy = pm.flight_state(x, self.P)
+                if not finite:
+                    self._hold(time, measurement, "state_nan_hold")
+                else:
+                    target, tension, extra = self._decide(time, (xe, ye, vx, vy), hx, hy,
+                                                          measurement)
+                    self.history.append(StepRecord(time, target, tension, self.status,
+                                                   _time.perf_counter() - t0, extra))
         return self._command(time)
 
     def _finished(self) -> bool:
@@ -135,13 +142,6 @@ class _Base:
     def _ground_target(self, meas: TargetMeasurement) -> tuple[float, float]:
         tx, ty = meas.position
         return tx, max(ty, self.y_ground)  # a measured target below the ground is on it
-
-    def _flight_state(self, state: np.ndarray) -> tuple[tuple[float, ...], float, float]:
-        """End-effector state ``(x, y, xd, yd)`` (plain floats) and the departure point."""
-        x = np.ascontiguousarray(state, dtype=float)
-        xi = pm.kinematics(x, self.P)
-        hx, hy = pm.departure_point(x[0], self.P)
-        return xi, hx, hy
 
 
 class ImpulseController(_Base):
@@ -191,6 +191,26 @@ class ImpulseController(_Base):
                                else math.inf)
 
 
+class _Setting:
+    """A controller setting kept in the kernel's constants: assigning it later takes effect."""
+
+    def __init__(self, index: int, cast: type) -> None:
+        self.index, self.cast = index, cast
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.attr = f"_{name}"
+
+    def __get__(self, obj: Any, objtype: Any = None) -> Any:
+        return self if obj is None else getattr(obj, self.attr)
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        v = self.cast(value)
+        setattr(obj, self.attr, v)
+        tab = obj.__dict__.get("tab_f")
+        if tab is not None:
+            tab[self.index] = v
+
+
 class VariationalController(_Base):
     """Table nominal + variational correction + Newton refinement (Sec. II-B-2).
 
@@ -205,27 +225,39 @@ class VariationalController(_Base):
     u_max
         Tension bound [N].
     budget_steps
-        RK4 steps the Gauss-Newton refinement may spend inside the table's domain ("while
-        time allows"; the default buys one flight and one Gauss-Newton step); ``0`` = table +
-        correction only.
+        RK4 steps (event sub-steps included) the Gauss-Newton refinement may spend inside the
+        table's domain ("while time allows"; the default, 320, is about 13 flights of 0.6 s
+        with 32 ms steps; most steps converge after two); ``0`` = table + correction only.
     outside_budget_steps
         The same outside the domain (the bounded solve from the nearest entry).
     h
         RK4 step of the refinement flights [s].
     horizon
         Largest remaining flight time [s].
+    tol_x
+        The refinement stops when its next step moves the terminal point by less [m].
     lead
         Aim at the target extrapolated by its measured velocity to the predicted arrival
         (``False``: the measured position, as in the paper).
+
+    The settings ``u_max``, ``budget_steps``, ``outside_budget_steps``, ``h``, ``horizon`` and
+    ``tol_x`` live in the kernel's packed constants (``tab_f``); assigning them later takes
+    effect at the next step. The table is fixed at construction.
     """
 
     name = "variational"
+    u_max = _Setting(ok.CFG_U_MAX, float)
+    budget_steps = _Setting(ok.CFG_BUDGET, int)
+    outside_budget_steps = _Setting(ok.CFG_OUTSIDE_BUDGET, int)
+    h = _Setting(ok.CFG_H, float)
+    horizon = _Setting(ok.CFG_HORIZON, float)
+    tol_x = _Setting(ok.CFG_TOL_X, float)
 
     def __init__(self, P: np.ndarray, table: NominalTable, u_max: float = 10.0,
-                 budget_steps: int = 160, outside_budget_steps: int = 600, h: float = 0.032,
+                 budget_steps: int = 320, outside_budget_steps: int = 600, h: float = 0.032,
                  horizon: float = 2.0, tol_x: float = 1e-5, lead: bool = False) -> None:
         super().__init__(P, u_max)
-        self.table = table
+        self._table = table
         #: Where the nominal table came from (lookup-table file, cached or built in-process).
         self.table_source = table.source
         self.m = float(self.P[pm.M3])
@@ -239,16 +271,17 @@ class VariationalController(_Base):
         self.lead = bool(lead)
         self.t_throw = math.nan
         self.x0_hat = math.nan
-        self.H_nom = np.zeros(2)
-        self.cfg = ok.make_cfg(self.m, self.g, self.y_ground, self.horizon, self.h, self.u_max,
-                               self.budget_steps, self.outside_budget_steps, self.tol_x)
+        self._nhx = self._nhy = 0.0
+        cfg = ok.make_cfg(self.m, self.g, self.y_ground, self.horizon, self.h, self.u_max,
+                          self.budget_steps, self.outside_budget_steps, self.tol_x)
         self.tab_f, self.tab_i = ok.pack_table(table.axes_flat, table.offsets, table.sizes,
-                                               table.values, table.valid, self.cfg)
+                                               table.values, table.valid, cfg)
+        #: The kernel's constants (a view of ``tab_f``).
+        self.cfg = self.tab_f[:ok.CFG_SIZE]
         self.work = np.empty(ok.WORK_SIZE)
         self.work_i = np.zeros(3, dtype=np.int64)
         #: The last step's details (a view of the work array; see ``variational_step``).
         self.out = self.work[ok.W_OUT:ok.W_OUT + 12]
-        self._nhx = self._nhy = 0.0
         self.prev_meas: TargetMeasurement | None = None
         self.tf_pred = math.nan
 
@@ -270,12 +303,25 @@ class VariationalController(_Base):
                                    self._nhy, tx, ty, self.u_last, self.work, self.work_i)
         return self.work[0], bits
 
+    @property
+    def table(self) -> NominalTable:
+        """The nominal table (fixed at construction)."""
+        return self._table
+
+    @property
+    def H_nom(self) -> np.ndarray:  # noqa: N802 - the paper's H (departure point)
+        """Departure point of the matched nominal throw."""
+        return np.array([self._nhx, self._nhy])
+
+    @H_nom.setter
+    def H_nom(self, value: Any) -> None:  # noqa: N802
+        self._nhx, self._nhy = float(value[0]), float(value[1])
+
     def set_throw(self, time: float, x0: float, H_nom: tuple[float, float]) -> None:
         """Set the throw's time, its table coordinate ``x0`` and the nominal departure point."""
         self.t_throw = float(time)
         self.x0_hat = float(x0)
-        self.H_nom = np.array([float(H_nom[0]), float(H_nom[1])])
-        self._nhx, self._nhy = float(H_nom[0]), float(H_nom[1])
+        self.H_nom = H_nom
 
     def _decide(self, time: float, xi: tuple[float, ...], hx: float, hy: float,
                 meas: TargetMeasurement) -> tuple[tuple[float, float], float, tuple]:

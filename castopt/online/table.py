@@ -94,6 +94,7 @@ class NominalTable:
         self.offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
         self.axes_flat = np.ascontiguousarray(np.concatenate(self.axes))
         self.throws = np.ascontiguousarray(self.throws, dtype=np.float64)
+        self._fine: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n_points(self) -> int:
@@ -107,11 +108,14 @@ class NominalTable:
     def match_throw(self, xi_rel: np.ndarray) -> tuple[float, np.ndarray]:
         """The ``x0`` whose nominal throw is nearest ``xi_rel`` (positions m, velocities s * m/s
         weighted by 0.1 s), and that throw's ``H`` (interpolated)."""
-        x0s = self.axes[0]
-        fine = np.linspace(x0s[0], x0s[-1], max(2, 40 * (x0s.size - 1) + 1))
-        cols = np.column_stack([np.interp(fine, x0s, self.throws[:, i]) for i in range(6)])
+        if self._fine is None:  # the throws interpolated on a fine x0 grid, once
+            x0s = self.axes[0]
+            fine = np.linspace(x0s[0], x0s[-1], max(2, 40 * (x0s.size - 1) + 1))
+            cols = np.column_stack([np.interp(fine, x0s, self.throws[:, i]) for i in range(6)])
+            self._fine = (fine, cols)
+        fine, cols = self._fine
         w = np.array([1.0, 1.0, 0.1, 0.1])
-        d = np.sum(((cols[:, :4] - np.asarray(xi_rel)[None, :4]) * w) ** 2, axis=1)
+        d = np.sum(((cols[:, :4] - np.asarray(xi_rel, dtype=float)[None, :4]) * w) ** 2, axis=1)
         i = int(np.argmin(d))
         return float(fine[i]), cols[i, 4:6].copy()
 
