@@ -11,10 +11,19 @@
   ``LocalCluster`` of N worker processes on loopback). A task carries the spec as JSON text and
   a batch number; each worker process builds its adapter worker (and NLPs) once and keeps it.
 * **One writer**: the calling process receives every batch, records it in the journal
-  (:mod:`castopt.lut.journal`, atomic), then writes its rows into the HDF5 file and flushes.
-  The file's ``complete`` attribute is 0 until every batch is written; only then is it set to 1
-  and the journal removed. ``resume=True`` rebuilds the file from the journal and solves what is
-  missing; the result equals an uninterrupted build (``solve_time`` aside).
+  (:mod:`castopt.lut.journal`, atomic), then writes its rows into the partial HDF5 file inside
+  the journal (``<out>.journal/partial.h5``) and flushes. Once every batch is written the
+  partial file is marked ``complete = 1`` and moved onto ``out`` with ``os.replace`` (atomic);
+  then the journal is removed. ``out`` is therefore never half-written: an interrupted or
+  failed build — a ``force=True`` rebuild included — leaves the previous table intact.
+* **Resume**: ``resume=True`` continues the journal of the same digest (an interrupted build,
+  forced or not: ``castopt lut build SPEC --out FILE --resume`` with the same SPEC and ``--set``
+  options), rebuilding the partial file from the journal and solving what is missing; the result
+  equals an uninterrupted build (``solve_time`` aside). On a complete table of the same digest
+  it does nothing. Anything else (another digest, a damaged journal, a file that is not a
+  castopt table) is refused with a :class:`~castopt.errors.TableError` and nothing is touched.
+* **Validation first**: the output path and every executor option are checked before any file
+  is touched or any point is solved.
 """
 
 from __future__ import annotations
@@ -23,8 +32,10 @@ import hashlib
 import json
 import math
 import os
+import re
 import shlex
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -174,9 +185,10 @@ class DaskExecutor(Executor):
 
         self.cluster = None
         if scheduler is not None:
+            check_scheduler_address(scheduler)
             try:
                 self.client = Client(scheduler, timeout="20s")
-            except OSError as exc:
+            except (OSError, ValueError, TypeError) as exc:
                 raise ParameterError("--dask-scheduler", f"cannot reach {scheduler!r}: {exc}") \
                     from None
             self.label = f"dask scheduler {scheduler}"
@@ -209,6 +221,57 @@ class DaskExecutor(Executor):
             self.cluster.close()
 
 
+_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+)"
+                      r":(\d{1,5})/?")
+
+
+def check_scheduler_address(address: Any) -> None:
+    """Raise :class:`ParameterError` unless ``address`` looks like ``[tcp://]HOST:PORT``.
+
+    Accepted schemes: ``tcp``, ``tls``, ``ws``, ``wss``, ``ucx`` (host and port required) and
+    ``inproc://…``.
+    """
+    expected = "expected [tcp://]HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    if not isinstance(address, str) or not address.strip():
+        raise ParameterError("--dask-scheduler", f"empty address; {expected}")
+    if address.startswith("inproc://") and len(address) > len("inproc://"):
+        return
+    m = _ADDRESS.fullmatch(address.strip())
+    if m is None:
+        raise ParameterError("--dask-scheduler", f"{address!r} is not a scheduler address; "
+                             f"{expected}")
+    if not 1 <= int(m.group(2)) <= 65535:
+        raise ParameterError("--dask-scheduler", f"port {m.group(2)} of {address!r} is out of "
+                             "range, expected [1, 65535]")
+
+
+def _count(name: str, value: Any, lower: int, upper: int = 256) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(name, f"expected an integer in [{lower}, {upper}], got {value!r}")
+    if not lower <= int(value) <= upper:
+        raise ParameterError(name, f"{value} is out of range, expected [{lower}, {upper}]")
+    return int(value)
+
+
+def check_executor_options(workers: Any = 1, dask_scheduler: Any = None,
+                           dask_local: Any = None) -> None:
+    """Validate the executor options (nothing is started).
+
+    Raises
+    ------
+    ParameterError
+        Both Dask options; ``workers`` not in [0, 256]; ``dask_local`` not in [1, 256]; a
+        scheduler address that is not ``[tcp://]HOST:PORT``.
+    """
+    if dask_scheduler is not None and dask_local is not None:
+        raise ParameterError("--dask-scheduler", "give either --dask-scheduler or --dask-local")
+    _count("--workers", workers, 0)
+    if dask_local is not None:
+        _count("--dask-local", dask_local, 1)
+    if dask_scheduler is not None:
+        check_scheduler_address(dask_scheduler)
+
+
 def make_executor(workers: int = 1, dask_scheduler: str | None = None,
                   dask_local: int | None = None) -> Executor:
     """Pick the executor from the CLI options.
@@ -216,18 +279,13 @@ def make_executor(workers: int = 1, dask_scheduler: str | None = None,
     Raises
     ------
     ParameterError
-        Both Dask options, or a worker count out of range.
+        See :func:`check_executor_options`; an unreachable scheduler.
     """
-    if dask_scheduler is not None and dask_local is not None:
-        raise ParameterError("--dask-scheduler", "give either --dask-scheduler or --dask-local")
+    check_executor_options(workers, dask_scheduler, dask_local)
     if dask_scheduler is not None:
         return DaskExecutor(scheduler=dask_scheduler)
     if dask_local is not None:
-        if not 1 <= dask_local <= 256:
-            raise ParameterError("--dask-local", f"{dask_local} is out of range, expected [1, 256]")
         return DaskExecutor(local_workers=dask_local)
-    if not 0 <= workers <= 256:
-        raise ParameterError("--workers", f"{workers} is out of range, expected [0, 256]")
     return InProcessExecutor() if workers == 0 else ProcessPoolExecutorBackend(workers)
 
 
@@ -331,19 +389,144 @@ def default_command() -> str:
     return " ".join(shlex.quote(a) for a in sys.argv)
 
 
-def _table_state(path: Path) -> tuple[bool, str | None]:
-    """(complete, digest) of an existing file, (False, None) when unreadable."""
-    from castopt.lut.schema import open_file
+def check_out_path(out: Any) -> Path:
+    """Validate the output path before anything is computed or written.
 
+    The path must be non-empty, must not be a directory or another non-regular file, and its
+    nearest existing ancestor must be a directory this process can create files in (missing
+    directories are created by the build).
+
+    Raises
+    ------
+    ParameterError
+        (field ``--out``) naming the path and what is wrong with it.
+    """
+    if out is None or (isinstance(out, str) and not out.strip()):
+        raise ParameterError("--out", "empty path; expected an HDF5 file name such as table.h5")
+    try:
+        path = Path(out)
+    except TypeError:
+        raise ParameterError("--out", f"expected a file path, got {out!r}") from None
+    if path.name in ("", ".", ".."):
+        raise ParameterError("--out", f"{str(out)!r} names a directory; expected a file path")
+    if path.is_dir():
+        raise ParameterError("--out", f"{path} is a directory; expected a file path")
+    if path.exists() and not path.is_file():
+        raise ParameterError("--out", f"{path} exists and is not a regular file")
+    journal = Journal(path).dir
+    if journal.exists() and not journal.is_dir():
+        raise ParameterError("--out", f"{journal} (the build journal of {path}) exists and is "
+                             "not a directory")
+    anc = path.absolute().parent
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ParameterError("--out", f"{path}: {anc} is not a directory")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".castopt-probe-", dir=anc))
+    except OSError as exc:
+        raise ParameterError("--out", f"{path}: cannot create files in {anc} "
+                             f"({exc.strerror or exc})") from None
+    return path
+
+
+@dataclass
+class FileState:
+    """What is at an output path: ``kind`` is missing, table, damaged or foreign."""
+
+    kind: str
+    reason: str = ""
+    complete: bool = False
+    attrs: dict[str, Any] | None = None
+
+    @property
+    def digest(self) -> str | None:
+        """The table's digest (None unless a readable table)."""
+        return None if self.attrs is None else self.attrs.get("digest")
+
+
+def file_state(path: Path) -> FileState:
+    """Classify the file at ``path`` without changing it."""
+    import h5py
+
+    from castopt.lut.schema import FILETYPE, open_file
+
+    if not path.exists():
+        return FileState("missing")
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(8)
+    except OSError as exc:
+        return FileState("foreign", f"cannot read it ({exc.strerror or exc})")
+    if magic != b"\x89HDF\r\n\x1a\n":
+        return FileState("foreign", "not an HDF5 file")
+    try:
+        with h5py.File(path, "r") as f:
+            ft = f.attrs.get("filetype")
+            ft = ft.decode() if isinstance(ft, bytes) else ft
+    except Exception as exc:  # noqa: BLE001 - any low-level failure: damaged HDF5
+        return FileState("damaged", f"damaged or truncated HDF5 file ({exc.__class__.__name__})")
+    if ft != FILETYPE:
+        return FileState("foreign", f"an HDF5 file but not a castopt table (filetype {ft!r})")
     try:
         f = open_file(path)
-    except TableError:
-        return False, None
+    except TableError as exc:
+        return FileState("damaged", str(exc))
     try:
         a = attr_dict(f)
-        return bool(int(a.get("complete", 0))), a.get("digest")
-    finally:
+    except Exception as exc:  # noqa: BLE001
         f.close()
+        return FileState("damaged", f"unreadable attributes ({exc.__class__.__name__})")
+    f.close()
+    try:
+        complete = int(a.get("complete", 0)) == 1
+    except (TypeError, ValueError):
+        return FileState("damaged", f"root attribute complete is {a.get('complete')!r}", False, a)
+    if not isinstance(a.get("digest"), str):
+        return FileState("damaged", "root attribute digest is missing", complete, a)
+    return FileState("table", "", complete, a)
+
+
+def spec_differences(spec: BuildSpec, stored_spec: Any, stored_problem: Any) -> list[str]:
+    """What differs between ``spec`` and a stored spec JSON / problem canonical JSON (text)."""
+    from castopt.lut.table import _diff
+
+    out: list[str] = []
+    try:
+        if isinstance(stored_problem, str):
+            out += _diff(stored_problem, spec.problem_file.canonical())
+        if isinstance(stored_spec, str):
+            old = BuildSpec.from_json(stored_spec)
+            if old.adapter != spec.adapter:
+                out.append(f"table.adapter: {old.adapter!r} vs {spec.adapter!r}")
+            if old.batch_size != spec.batch_size:
+                out.append(f"table.batch_size: {old.batch_size} vs {spec.batch_size}")
+            for key in sorted(set(old.options) | set(spec.options)):
+                if old.options.get(key) != spec.options.get(key):
+                    out.append(f"options.{key}: {old.options.get(key)!r} vs "
+                               f"{spec.options.get(key)!r}")
+            olds = {a.name: a.values for a in old.axes}
+            news = {a.name: a.values for a in spec.axes}
+            if list(olds) != list(news):
+                out.append(f"grid axes: {list(olds)} vs {list(news)}")
+            for name in news:
+                a, b = olds.get(name), news[name]
+                if a is not None and tuple(a) != tuple(b):
+                    out.append(f"grid.{name}: {len(a)} values in [{a[0]:g}, {a[-1]:g}] vs "
+                               f"{len(b)} in [{b[0]:g}, {b[-1]:g}]")
+    except Exception:  # noqa: BLE001 - the diff is a courtesy; the digest decides
+        return out
+    return out
+
+
+def _differs(what: str, spec: BuildSpec, stored_digest: Any, stored_spec: Any,
+             stored_problem: Any) -> str:
+    changes = spec_differences(spec, stored_spec, stored_problem)
+    detail = ("; differing: " + "; ".join(changes[:8])
+              + (f"; … ({len(changes)} in all)" if len(changes) > 8 else "")
+              if changes else "")
+    return (f"{what} is of digest {str(stored_digest)[:16]}…, this spec has "
+            f"{spec.digest()[:16]}… (stored vs given){detail}")
 
 
 def failed_points(spec: BuildSpec, status: np.ndarray, limit: int = 50) -> list[dict[str, Any]]:
@@ -354,6 +537,55 @@ def failed_points(spec: BuildSpec, status: np.ndarray, limit: int = 50) -> list[
                                                                           strict=True)},
              "status": STATUS_NAMES[int(status[i])]} for i, p in zip(bad[:limit], pts,
                                                                     strict=True)]
+
+
+def _plan(spec: BuildSpec, out: Path, journal: Journal, resume: bool,
+          force: bool) -> tuple[str, dict[str, Any] | None]:
+    """Decide what a build does: ("fresh" | "resume" | "noop", journal meta of a resume).
+
+    Raises :class:`TableError` (nothing touched) when the build must not go ahead.
+    """
+    digest = spec.digest()
+    state = file_state(out)
+    if state.kind == "foreign":
+        raise TableError(f"{out}: {state.reason}, not a castopt table; refusing to overwrite "
+                         "it (remove it or choose another --out)")
+    if force:
+        return "fresh", None
+    if resume:
+        if journal.exists():
+            meta = journal.meta()
+            if meta.get("digest") != digest:
+                raise TableError(
+                    f"cannot resume {out}: " + _differs(
+                        f"the interrupted build in {journal.dir}", spec, meta.get("digest"),
+                        meta.get("spec"), meta.get("problem_canonical"))
+                    + "; resume with the same spec and --set options, or pass --force to "
+                    "start over")
+            return "resume", meta
+        if state.kind == "missing":
+            return "fresh", None
+        if state.kind == "damaged":
+            raise TableError(f"cannot resume {out}: {state.reason}, and there is no build "
+                             f"journal ({journal.dir}); pass --force to rebuild it")
+        a = state.attrs or {}
+        if state.digest != digest:
+            raise TableError(f"cannot resume {out}: " + _differs(
+                "the table" + ("" if state.complete else " (incomplete)"), spec, state.digest,
+                a.get("spec"), a.get("problem_canonical"))
+                + "; pass --force (without --resume) to rebuild it")
+        return ("noop", None) if state.complete else ("fresh", None)
+    if journal.exists():
+        raise TableError(f"{out}: an interrupted build is here ({journal.dir}); pass --resume "
+                         "to finish it or --force to start over")
+    if state.kind == "table":
+        if state.complete:
+            raise TableError(f"{out} exists and is complete; pass --force to rebuild it")
+        raise TableError(f"{out}: an incomplete table is here; pass --resume to finish it "
+                         "or --force to start over")
+    if state.kind == "damaged":
+        raise TableError(f"{out}: {state.reason}; pass --force to rebuild it")
+    return "fresh", None
 
 
 def build_table(
@@ -371,6 +603,9 @@ def build_table(
 ) -> BuildReport:
     """Build (or finish) the table of ``spec`` at ``out``.
 
+    The table is built in ``<out>.journal/partial.h5`` and moved onto ``out`` only when
+    complete, so ``out`` is never left half-written or destroyed by a failed build.
+
     Parameters
     ----------
     spec
@@ -380,9 +615,11 @@ def build_table(
     workers, dask_scheduler, dask_local
         Executor choice (see :func:`make_executor`); ``executor`` overrides them.
     resume
-        Finish an interrupted build of the same spec (refused for a different digest).
+        Finish an interrupted build of the same digest (its journal), or do nothing when
+        ``out`` is already the complete table of this digest. Anything else is refused.
     force
-        Start over even if ``out`` or its journal exists.
+        Start over even if ``out`` or its journal exists; the old table stays in place until
+        the new one is complete. An interrupted forced build is finished with ``resume``.
     progress
         Show a progress bar on stderr (done/total, failures, rate, ETA).
     command
@@ -390,55 +627,54 @@ def build_table(
 
     Raises
     ------
+    ParameterError
+        A bad output path or executor option (checked before anything is touched).
     TableError
-        ``out`` exists (without ``force``/``resume``), or resuming a different spec.
+        ``out`` exists (without ``force``/``resume``); resuming a different digest, a damaged
+        journal or table; ``out`` is not a castopt table.
     """
-    out = Path(out)
+    out = check_out_path(out)
+    if executor is None:
+        check_executor_options(workers, dask_scheduler, dask_local)
     command = command or default_command()
     digest = spec.digest()
     journal = Journal(out)
     all_batches = batch_indices(spec)
     t0 = time.perf_counter()
 
-    if not force:
-        if resume:
-            if not journal.exists():
-                complete, old = _table_state(out) if out.exists() else (False, None)
-                if complete and old == digest:
-                    return _report_existing(spec, out, "none (already complete)", t0)
-        elif journal.exists() or out.exists():
-            complete, _ = _table_state(out) if out.exists() else (False, None)
-            if complete and not journal.exists():
-                raise TableError(f"{out} exists and is complete; pass --force to rebuild it")
-            raise TableError(f"{out}: an interrupted build is here; pass --resume to finish it "
-                             "or --force to start over")
+    action, meta = _plan(spec, out, journal, resume, force)
+    if action == "noop":
+        return _report_existing(spec, out, "none (already complete)", t0)
     done: dict[int, dict[str, np.ndarray]] = {}
-    if resume and not force and journal.exists():
-        meta = journal.meta()
-        if meta.get("digest") != digest:
-            raise TableError(
-                f"cannot resume {out}: the interrupted build is of digest "
-                f"{str(meta.get('digest'))[:16]}…, this spec has {digest[:16]}… (the spec or "
-                "the problem changed); run without --resume and with --force to start over")
-        meta.setdefault("resumed_by", []).append(command)
-        journal.update_meta(meta)
+    if action == "resume":
+        assert meta is not None
         done = {b: r for b, r in journal.batches().items() if 0 <= b < len(all_batches)}
-    else:
-        meta = {"digest": digest, "spec": spec.to_json(), "command": command,
-                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "resumed_by": []}
-        journal.start(meta)
-
-    writer = TableWriter(spec, out, meta)
     todo = [b for b in range(len(all_batches)) if b not in done]
     ex = executor
     own_executor = ex is None
+    if todo and ex is None:
+        ex = make_executor(workers, dask_scheduler, dask_local)  # before touching any file
+    writer: TableWriter | None = None
     try:
+        if action == "resume":
+            assert meta is not None
+            resumed = meta.get("resumed_by")
+            meta["resumed_by"] = [*(resumed if isinstance(resumed, list) else []), command]
+            meta.setdefault("created", time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+            meta.setdefault("command", command)
+            journal.update_meta(meta)
+        else:
+            meta = {"digest": digest, "spec": spec.to_json(),
+                    "problem_canonical": spec.problem_file.canonical(), "command": command,
+                    "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "resumed_by": []}
+            journal.start(meta)
+        writer = TableWriter(spec, journal.partial_path, meta)
         for b in sorted(done):
             writer.write(done[b])
         reused = writer.n_done
         bar = _progress(progress, spec, writer)
         if todo:
-            ex = ex or make_executor(workers, dask_scheduler, dask_local)
+            assert ex is not None
             for res in ex.run(spec.to_json(), todo):
                 journal.write_batch(int(res["batch"]), res)
                 writer.write(res)
@@ -449,8 +685,11 @@ def build_table(
             bar.close()
         status = writer.f["points/status"][...]
         writer.finish()
+        os.replace(journal.partial_path, out)
+        _fsync_parent(out)
     except BaseException:
-        writer.close()
+        if writer is not None:
+            writer.close()
         raise
     finally:
         if own_executor and ex is not None:
@@ -459,6 +698,17 @@ def build_table(
     return BuildReport(str(out), digest, ex.label if ex is not None else "none", spec.n_points,
                        writer.n_done, writer.n_failed, reused, writer.n_done - reused,
                        time.perf_counter() - t0, failed_points(spec, status), True)
+
+
+def _fsync_parent(path: Path) -> None:
+    try:
+        fd = os.open(path.absolute().parent, os.O_RDONLY)
+    except OSError:  # pragma: no cover
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _progress(enabled: bool, spec: BuildSpec, writer: TableWriter) -> Any:
@@ -473,12 +723,10 @@ def _progress(enabled: bool, spec: BuildSpec, writer: TableWriter) -> Any:
 
 
 def _report_existing(spec: BuildSpec, out: Path, label: str, t0: float) -> BuildReport:
-    from castopt.lut.schema import open_file
+    from castopt.lut.table import LookupTable
 
-    with open_file(out) as f:
-        status = f["points/status"][...]
+    status = LookupTable.load(out, expect=spec).status
     n_failed = int(np.sum(status != SUCCESS_CODE))
     return BuildReport(str(out), spec.digest(), label, spec.n_points, spec.n_points, n_failed,
                        spec.n_points, 0, time.perf_counter() - t0, failed_points(spec, status),
                        True)
-

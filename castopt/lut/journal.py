@@ -5,7 +5,12 @@ by which command the build started) and one ``batch_<id>.npz`` per finished batc
 written to a temporary name, fsynced and renamed into place, so it is either absent or whole
 whatever kills the process and whenever. The journal is the build's memory: ``--resume``
 rebuilds the HDF5 file from it (an HDF5 file caught mid-write by SIGKILL may be unreadable) and
-solves only the batches it lacks. It is removed once the table is marked complete.
+solves only the batches it lacks.
+
+The HDF5 file under construction lives inside the journal too (``partial.h5``): the target
+``table.h5`` is only ever replaced (``os.replace``, atomic) by a complete table, so an
+interrupted or failed build — including a ``--force`` rebuild — leaves whatever was at the target
+untouched. The journal, with its partial file, is removed once the complete table is in place.
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from castopt.errors import TableError
 
 
 def _fsync_dir(path: Path) -> None:
@@ -60,6 +67,11 @@ class Journal:
         """``meta.json`` inside the journal."""
         return self.dir / "meta.json"
 
+    @property
+    def partial_path(self) -> Path:
+        """The HDF5 file being built (moved onto the target once complete)."""
+        return self.dir / "partial.h5"
+
     def exists(self) -> bool:
         """True when a journal with its meta file is present."""
         return self.meta_path.is_file()
@@ -71,8 +83,23 @@ class Journal:
         atomic_write_bytes(self.meta_path, json.dumps(meta, indent=1).encode())
 
     def meta(self) -> dict[str, Any]:
-        """The journal's meta data."""
-        return json.loads(self.meta_path.read_text())
+        """The journal's meta data.
+
+        Raises
+        ------
+        TableError
+            ``meta.json`` is unreadable, not JSON, or not a JSON object.
+        """
+        try:
+            meta = json.loads(self.meta_path.read_bytes().decode("utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise TableError(f"{self.meta_path}: damaged build journal, cannot read it "
+                             f"({exc.__class__.__name__}: {exc}); pass --force to start the "
+                             "build over") from None
+        if not isinstance(meta, dict):
+            raise TableError(f"{self.meta_path}: damaged build journal (expected a JSON object, "
+                             f"got {type(meta).__name__}); pass --force to start the build over")
+        return meta
 
     def update_meta(self, meta: dict[str, Any]) -> None:
         """Replace the meta data (atomically)."""

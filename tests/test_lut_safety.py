@@ -1,0 +1,158 @@
+"""A table build never destroys what is at its output, and damaged inputs give clear errors.
+
+Every test works on small analytic 1-cable tables in ``tmp_path`` (the committed tables are
+never touched).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from castopt.errors import ParameterError, TableError
+from castopt.lut.build import Executor, build_table, run_batch
+from castopt.lut.journal import Journal
+from castopt.lut.spec import load_spec
+from castopt.lut.table import LookupTable, check_table
+
+SMALL = {"grid.x0.num": "3", "grid.v0.num": "3", "table.batch_size": "3"}
+OTHER = {"grid.x0.num": "4", "grid.v0.num": "3", "table.batch_size": "3"}
+
+
+def sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    """A complete table of SMALL (copied by every test that changes it)."""
+    path = tmp_path_factory.mktemp("safety") / "small.h5"
+    build_table(load_spec("one_cable", SMALL), path, workers=0, progress=False)
+    return path
+
+
+@pytest.fixture
+def table(built, tmp_path) -> Path:
+    path = tmp_path / "t.h5"
+    path.write_bytes(built.read_bytes())
+    return path
+
+
+class FailAfterOne(Executor):
+    """Solves the first batch, then fails (a crash in the middle of a build)."""
+
+    label = "fails after one batch"
+
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+    def run(self, spec_json, batch_ids):
+        yield run_batch(spec_json, batch_ids[0])
+        raise self.exc
+
+
+# ------------------------------------------------------------------ item 1: resume is safe
+def test_resume_onto_a_table_of_another_digest_is_refused_untouched(table):
+    before = sha(table)
+    with pytest.raises(TableError, match=r"cannot resume .*t\.h5.*grid\.x0: 3 values"):
+        build_table(load_spec("one_cable", OTHER), table, workers=0, resume=True,
+                    progress=False)
+    assert sha(table) == before
+    assert not Journal(table).dir.exists()
+    # the same digest: a no-op that solves nothing
+    rep = build_table(load_spec("one_cable", SMALL), table, workers=0, resume=True,
+                      progress=False)
+    assert rep.solved_points == 0 and rep.complete and sha(table) == before
+
+
+@pytest.mark.parametrize("resume,force", [(True, False), (False, False), (False, True)])
+def test_a_file_that_is_not_a_table_is_never_overwritten(tmp_path, resume, force):
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    with pytest.raises(TableError, match=r"notes\.txt: not an HDF5 file"):
+        build_table(load_spec("one_cable", SMALL), notes, workers=0, resume=resume,
+                    force=force, progress=False)
+    assert notes.read_text() == "my notes\n"
+    assert not Journal(notes).dir.exists()
+
+
+def test_resume_with_a_journal_of_another_digest_names_the_difference(table):
+    spec_other = load_spec("one_cable", OTHER)
+    Journal(table).start({"digest": spec_other.digest(), "spec": spec_other.to_json(),
+                          "problem_canonical": spec_other.problem_file.canonical()})
+    before = sha(table)
+    with pytest.raises(TableError, match=r"cannot resume.*grid\.x0"):
+        build_table(load_spec("one_cable", SMALL), table, workers=0, resume=True,
+                    progress=False)
+    assert sha(table) == before
+
+
+# ------------------------------------------------------------------ item 2: failures are safe
+@pytest.mark.parametrize("kwargs,field", [
+    ({"workers": -1, "force": True}, "--workers"),
+    ({"workers": -1, "resume": True}, "--workers"),
+    ({"workers": 1.5, "force": True}, "--workers"),
+    ({"dask_local": 0, "force": True}, "--dask-local"),
+    ({"dask_scheduler": "notaurl", "force": True}, "--dask-scheduler"),
+    ({"dask_scheduler": "tcp://host:99999", "force": True}, "--dask-scheduler"),
+    ({"dask_scheduler": "tcp://h:1", "dask_local": 2, "force": True}, "--dask-scheduler"),
+])
+def test_bad_executor_options_are_refused_before_the_table_is_touched(table, kwargs, field):
+    before = sha(table)
+    with pytest.raises(ParameterError) as err:
+        build_table(load_spec("one_cable", OTHER), table, progress=False, **kwargs)
+    assert err.value.field == field
+    assert sha(table) == before
+    assert not Journal(table).dir.exists()
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("worker died"), KeyboardInterrupt()])
+def test_a_failed_forced_rebuild_keeps_the_old_table_and_resumes(table, exc):
+    before = sha(table)
+    other = load_spec("one_cable", OTHER)
+    with pytest.raises(type(exc)):
+        build_table(other, table, executor=FailAfterOne(exc), force=True, progress=False)
+    # the old table is intact and still loads; the new build is in the journal
+    assert sha(table) == before
+    LookupTable.load(table, expect=load_spec("one_cable", SMALL))
+    journal = Journal(table)
+    assert len(journal.batches()) == 1
+    # a plain build is refused, --resume finishes the forced build and replaces the table
+    with pytest.raises(TableError, match="interrupted build"):
+        build_table(other, table, workers=0, progress=False)
+    rep = build_table(other, table, workers=0, resume=True, progress=False)
+    assert rep.reused_points == 3 and rep.solved_points == other.n_points - 3
+    assert not journal.dir.exists()
+    t = LookupTable.load(table, expect=other)
+    assert t.n_points == other.n_points and check_table(table)["ok"]
+
+
+def test_a_failed_first_build_leaves_no_table(tmp_path):
+    out = tmp_path / "new.h5"
+    with pytest.raises(RuntimeError):
+        build_table(load_spec("one_cable", SMALL), out, executor=FailAfterOne(RuntimeError()),
+                    progress=False)
+    assert not out.exists()
+    with pytest.raises(TableError):
+        LookupTable.load(out)
+    rep = build_table(load_spec("one_cable", SMALL), out, workers=0, resume=True,
+                      progress=False)
+    assert rep.complete and rep.reused_points == 3
+
+
+# ------------------------------------------------------------------ item 3: output paths
+def test_bad_output_paths_are_refused_before_any_work(tmp_path):
+    spec = load_spec("one_cable", SMALL)
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    cases = [("", "empty"), (str(tmp_path), "is a directory"),
+             (str(afile / "t.h5"), "is not a directory"),
+             ("/sys/castopt-test.h5", "cannot create files")]
+    for out, words in cases:
+        with pytest.raises(ParameterError, match=words) as err:
+            build_table(spec, out, workers=0, progress=False)
+        assert err.value.field == "--out"
+    assert afile.read_text() == "x"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
