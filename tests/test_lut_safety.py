@@ -9,6 +9,8 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
+import h5py
+import numpy as np
 import pytest
 
 from castopt.errors import ParameterError, TableError
@@ -156,3 +158,59 @@ def test_bad_output_paths_are_refused_before_any_work(tmp_path):
         assert err.value.field == "--out"
     assert afile.read_text() == "x"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+# ------------------------------------------------------------------ item 4: damaged files
+@pytest.mark.parametrize("text", ["{bad", "[1, 2]", "\udcff"])
+def test_a_damaged_journal_is_a_table_error_naming_meta_json(table, text):
+    journal = Journal(table)
+    journal.dir.mkdir()
+    journal.meta_path.write_bytes(text.encode("utf-8", "surrogateescape"))
+    before = sha(table)
+    with pytest.raises(TableError, match=r"meta\.json: damaged build journal"):
+        build_table(load_spec("one_cable", SMALL), table, workers=0, resume=True,
+                    progress=False)
+    assert sha(table) == before
+    # --force starts over from scratch and succeeds
+    rep = build_table(load_spec("one_cable", SMALL), table, workers=0, force=True,
+                      progress=False)
+    assert rep.complete and not journal.dir.exists()
+
+
+def _set_attr(path: Path, key: str, value) -> None:
+    with h5py.File(path, "r+") as f:
+        f.attrs[key] = value
+
+
+def _replace_status(path: Path, status: np.ndarray) -> None:
+    with h5py.File(path, "r+") as f:
+        del f["points/status"]
+        f["points"].create_dataset("status", data=status.astype("i1"))
+
+
+@pytest.mark.parametrize("damage,words", [
+    (lambda p: _set_attr(p, "status_names", "[[["), "status_names"),
+    (lambda p: _set_attr(p, "status_names", "[1, 2]"), "status_names"),
+    (lambda p: _set_attr(p, "complete", "yes"), "complete"),
+    (lambda p: _set_attr(p, "complete", 7), "complete"),
+    (lambda p: _set_attr(p, "resumed_by", "xx"), "resumed_by"),
+    (lambda p: _set_attr(p, "n_done", "many"), "n_done"),
+    (lambda p: _set_attr(p, "grid_shape", "3x3"), "grid_shape"),
+    (lambda p: _set_attr(p, "schema_version", "one"), "schema version"),
+    (lambda p: _replace_status(p, np.zeros(4)), "points/status has 4 rows"),
+    (lambda p: _replace_status(p, np.full(9, 120)), "points/status has 9 codes outside"),
+    (lambda p: _replace_status(p, np.full(9, -1)), "points/status has 9 codes outside"),
+])
+def test_a_damaged_table_is_a_table_error_naming_the_item(table, damage, words):
+    damage(table)
+    for allow in (False, True):
+        with pytest.raises(TableError, match=rf"t\.h5: .*{words}"):
+            LookupTable.load(table, allow_incomplete=allow)
+    report = check_table(table)
+    assert not report["ok"] and any(words in p for p in report["problems"])
+    # a resume onto it is refused or rebuilds; it never crashes with another exception
+    try:
+        build_table(load_spec("one_cable", SMALL), table, workers=0, resume=True,
+                    progress=False)
+    except TableError as exc:
+        assert "t.h5" in str(exc)

@@ -245,9 +245,14 @@ def open_file(path: str | Path) -> Any:
         raise TableError(f"{p}: not a castopt lookup table (root attribute filetype is "
                          f"{filetype!r}, expected {FILETYPE!r})")
     version = f.attrs.get("schema_version")
-    if version is None or int(version) != SCHEMA_VERSION:
+    try:
+        ok = version is not None and int(version) == SCHEMA_VERSION
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
         f.close()
-        raise TableError(f"{p}: schema version {version!r}, this castopt reads version "
+        shown = version.item() if isinstance(version, np.generic) else version
+        raise TableError(f"{p}: schema version {shown!r}, this castopt reads version "
                          f"{SCHEMA_VERSION}")
     return f
 

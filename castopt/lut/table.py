@@ -203,6 +203,7 @@ class LookupTable:
                 if missing:
                     raise TableError(f"{p}: not a complete castopt table header (missing root "
                                      f"attributes {missing})")
+                _check_attrs(p, attrs)
                 if not allow_incomplete and int(attrs["complete"]) != 1:
                     raise TableError(
                         f"{p}: the build is incomplete ({attrs['n_done']} of "
@@ -210,11 +211,11 @@ class LookupTable:
                         f"`castopt lut build SPEC --out {p} --resume`")
                 if expect is not None:
                     cls._check_expect(p, attrs, expect)
-                order = json.loads(attrs_text(f["axes"].attrs["order"]))
+                order = _json_list(p, f, "axes", "order")
                 axes = tuple(Axis(n, tuple(float(v) for v in f["axes"][n][...]),
                                   attrs_text(f["axes"][n].attrs.get("unit", "")))
                              for n in order)
-                names = json.loads(attrs_text(f["points"].attrs["fields"]))
+                names = _json_list(p, f, "points", "fields")
                 data = {n: f["points"][n][...] for n in names}
                 interpolated = tuple(n for n in names
                                      if int(f["points"][n].attrs.get("interpolate", 0)) == 1)
@@ -228,10 +229,17 @@ class LookupTable:
         finally:
             f.close()
         n = int(np.prod([len(a.values) for a in axes]))
-        for name, arr in data.items():
-            if arr.shape[0] != n:
-                raise TableError(f"{p}: dataset points/{name} has {arr.shape[0]} rows, the grid "
+        for name, arr in {**data, "status": status, "done": done}.items():
+            if arr.ndim == 0 or arr.shape[0] != n:
+                rows = arr.shape[0] if arr.ndim else "no"
+                raise TableError(f"{p}: dataset points/{name} has {rows} rows, the grid "
                                  f"has {n} points")
+        n_names = len(json.loads(attrs["status_names"]))
+        bad = np.flatnonzero((status < 0) | (status >= n_names))
+        if bad.size:
+            raise TableError(f"{p}: dataset points/status has {bad.size} codes outside "
+                             f"[0, {n_names - 1}] (the root attribute status_names has "
+                             f"{n_names} names; first at point {bad[0]}: {status[bad[0]]})")
         return cls(p, attrs, axes, data, status, done, interpolated)
 
     @staticmethod
@@ -356,6 +364,60 @@ class LookupTable:
             "interpolated_fields": list(self.interpolated),
             "file_bytes": self.path.stat().st_size,
         }
+
+
+def _json_list(p: Path, f: Any, group: str, key: str) -> list[str]:
+    """The JSON list of names in attribute ``key`` of ``/group`` (TableError naming it)."""
+    if group not in f:
+        raise TableError(f"{p}: damaged table, group /{group} is missing")
+    raw = f[group].attrs.get(key)
+    try:
+        value = json.loads(attrs_text(raw)) if raw is not None else None
+    except ValueError:
+        value = None
+    if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+        raise TableError(f"{p}: damaged table, attribute {key} of /{group} is {raw!r}, expected "
+                         "JSON text of a list of names")
+    return value
+
+
+_INT_ATTRS = ("complete", "n_points", "n_done", "n_failed", "batch_size", "n_batches")
+_JSON_ATTRS = {"status_names": list, "resumed_by": list, "problem_canonical": dict}
+
+
+def _check_attrs(p: Path, attrs: dict[str, Any]) -> None:
+    """Raise :class:`TableError` naming the first root attribute of the wrong type."""
+
+    def bad(key: str, expected: str) -> TableError:
+        value = attrs.get(key)
+        shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+        return TableError(f"{p}: damaged table, root attribute {key} is {shown}, expected "
+                          f"{expected}")
+
+    for key in _INT_ATTRS:
+        v = attrs[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer() \
+                or v < 0:
+            raise bad(key, "a non-negative integer")
+    if int(attrs["complete"]) not in (0, 1):
+        raise bad("complete", "0 or 1")
+    shape = attrs["grid_shape"]
+    if not isinstance(shape, list) or not shape or not all(
+            isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in shape):
+        raise bad("grid_shape", "a list of positive integers")
+    for key in ("digest", "problem_digest", "adapter", "problem", "spec", "command",
+                "created"):
+        if not isinstance(attrs[key], str):
+            raise bad(key, "text")
+    for key, typ in _JSON_ATTRS.items():
+        try:
+            value = json.loads(attrs[key]) if isinstance(attrs[key], str) else None
+        except ValueError:
+            value = None
+        if not isinstance(value, typ):
+            raise bad(key, f"JSON text of a {'list' if typ is list else 'object'}")
+        if key == "status_names" and (not value or not all(isinstance(x, str) for x in value)):
+            raise bad(key, "JSON text of a non-empty list of names")
 
 
 def attrs_text(value: Any) -> str:
