@@ -98,6 +98,21 @@ class ProblemFile:
         return ProblemFile(self.name, self.kind, schema.validate(raw, self.source), self.source)
 
 
+def read_toml(path: Path) -> dict[str, Any]:
+    """Read a TOML file; unreadable, non-UTF-8 or malformed files raise :class:`ParameterError`."""
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise ParameterError(str(path), f"cannot read it ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(str(path), f"not UTF-8 text (byte {exc.start}); a TOML file is "
+                             "UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(str(path), f"not valid TOML: {exc}") from None
+
+
 def parse_problem(raw: dict[str, Any], name: str, source: str) -> ProblemFile:
     """Validate an already-parsed problem mapping (as read from TOML)."""
     problem = raw.get("problem")
@@ -108,6 +123,11 @@ def parse_problem(raw: dict[str, Any], name: str, source: str) -> ProblemFile:
     if extra:
         raise ParameterError(f"problem.{extra[0]}", f"unknown key in {source}")
     kind = problem["kind"]
+    if not isinstance(kind, str):
+        raise ParameterError("problem.kind", f"expected the name of a kind (one of "
+                             f"{', '.join(SCHEMAS)}) in {source}, got {kind!r}")
+    if not isinstance(problem.get("description", ""), str):
+        raise ParameterError("problem.description", f"expected text in {source}")
     schema = schema_for(kind)
     return ProblemFile(name, kind, schema.validate(raw, source), source)
 
@@ -130,9 +150,6 @@ def load_problem_file(
         Unknown problem, malformed TOML, unknown key, missing field, bad value.
     """
     path = problem_path(name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(str(path), f"not valid TOML: {exc}") from None
+    raw = read_toml(path)
     pf = parse_problem(raw, path.stem, str(path))
     return pf.with_overrides(overrides) if overrides else pf

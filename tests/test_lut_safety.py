@@ -214,3 +214,59 @@ def test_a_damaged_table_is_a_table_error_naming_the_item(table, damage, words):
                     progress=False)
     except TableError as exc:
         assert "t.h5" in str(exc)
+
+
+# ------------------------------------------------------------------ items 5, 6: spec input
+@pytest.mark.parametrize("key,value,words", [
+    ("grid.x0.values", "[a,b]", "list of numbers"),
+    ("grid.x0.num", "1.5", "integer"),
+    ("grid.x0.num", "0", "out of range"),
+    ("table.batch_size", "2.7", "integer"),
+    ("table.batch_size", "true", "integer"),
+])
+def test_spec_overrides_of_the_wrong_type_name_the_key(key, value, words):
+    with pytest.raises(ParameterError, match=words) as err:
+        load_spec("one_cable", {**SMALL, key: value})
+    assert err.value.field == key
+
+
+def test_an_integral_float_is_an_integer():
+    spec = load_spec("one_cable", {**SMALL, "grid.x0.num": "3.0", "table.batch_size": "3e0"})
+    assert spec.grid_shape == (3, 3) and spec.batch_size == 3
+
+
+GOOD_SPEC = """
+[table]
+adapter = "one_cable"
+problem = "one_cable"
+[grid.x0]
+start = -1.0
+stop = 1.0
+num = 3
+[grid.v0]
+values = [-1.0, 0.0, 1.0]
+"""
+
+
+@pytest.mark.parametrize("extra,field", [
+    ("table = 3\n[grid.x0]\nvalues = [0.0, 1.0]\n", "table"),
+    ('problem_overrides = "x"\n', "problem_overrides"),
+    ("options = [1, 2]\n", "options"),
+    ('grid = 3\n[table]\nadapter = "one_cable"\nproblem = "one_cable"\n', "grid"),
+])
+def test_spec_sections_of_the_wrong_type_name_the_file_and_key(tmp_path, extra, field):
+    path = tmp_path / "s.toml"
+    path.write_text(extra + (GOOD_SPEC if field not in ("table", "grid") else ""))
+    with pytest.raises(ParameterError, match=r"s\.toml") as err:
+        load_spec(path)
+    assert err.value.field == field
+
+
+def test_spec_file_that_is_not_utf8(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_bytes(GOOD_SPEC.encode() + b"\xff")
+    with pytest.raises(ParameterError, match="not UTF-8") as err:
+        load_spec(path)
+    assert err.value.field == str(path)
+    path.write_text(GOOD_SPEC)
+    assert load_spec(path).grid_shape == (3, 3)

@@ -116,3 +116,25 @@ def test_bad_one_cable_model(kwargs, field):
     with pytest.raises(ParameterError) as info:
         OneCable(**kwargs)
     assert info.value.field == field
+
+
+def test_problem_file_that_is_not_utf8_or_names_a_list_kind(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_bytes(b"\xff\xfe[problem]\n")
+    with pytest.raises(ParameterError, match="not UTF-8") as info:
+        load_problem_file(path)
+    assert info.value.field == str(path)
+    for kind in ('["one_cable"]', "3", "{a = 1}"):
+        p = write(tmp_path, GOOD.replace('"one_cable"', kind, 1))
+        with pytest.raises(ParameterError, match=r"expected the name of a kind.*p\.toml") as info:
+            load_problem_file(p)
+        assert info.value.field == "problem.kind"
+
+
+@pytest.mark.parametrize(("over", "limit"), [(5, 4), (17, 16), (1, 0)])
+def test_max_crossings_beyond_the_crossings_limit_is_an_error(over, limit):
+    with pytest.raises(ParameterError, match="crossings_limit") as info:
+        OneCable(max_crossings=over, crossings_limit=limit)
+    assert info.value.field == "solver.max_crossings"
+    model = OneCable(max_crossings=limit, crossings_limit=limit)  # equal is allowed
+    assert model.max_crossings == model.crossings_limit

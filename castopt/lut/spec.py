@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -178,10 +177,10 @@ def _axis(name: str, raw: Any, source: str) -> Axis:
             raise ParameterError(f"{where}.{missing[0]}", "missing; an axis needs start, stop "
                                  "and num (or values)")
         try:
-            start, stop, num = float(raw["start"]), float(raw["stop"]), int(raw["num"])
+            start, stop = float(raw["start"]), float(raw["stop"])
         except (TypeError, ValueError):
-            raise ParameterError(where, "start and stop must be numbers, num an integer") \
-                from None
+            raise ParameterError(where, f"start and stop must be numbers in {source}") from None
+        num = _int(f"{where}.num", raw["num"], 1, 100000)
         if num < 1 or num > 100000:
             raise ParameterError(f"{where}.num", f"{num} is out of range, expected [1, 100000]")
         if num > 1 and not stop > start:
@@ -205,9 +204,39 @@ def _set_path(raw: dict[str, Any], key: str, value: str) -> None:
     leaf = parts[-1]
     old = node.get(leaf)
     if isinstance(old, list) or (isinstance(value, str) and value.startswith("[")):
-        node[leaf] = [float(v) for v in value.strip("[]").split(",") if v.strip()]
+        try:
+            node[leaf] = [float(v) for v in value.strip("[]").split(",") if v.strip()]
+        except ValueError:
+            raise ParameterError(key, f"expected a list of numbers like [0, 0.5, 1], got "
+                                 f"{value!r}") from None
         return
     node[leaf] = _parse_scalar(value)
+
+
+def _int(key: str, value: Any, lower: int, upper: int) -> int:
+    """``value`` as an integer in [lower, upper]; a non-integral number is an error."""
+    expected = f"expected an integer in [{lower}, {upper}]"
+    if isinstance(value, bool):
+        raise ParameterError(key, f"{expected}, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(key, f"{expected}, got {value!r}") from None
+    if not number.is_integer():
+        raise ParameterError(key, f"{expected}, got {value!r} (not an integer)")
+    if not lower <= number <= upper:
+        raise ParameterError(key, f"{value!r} is out of range, {expected}")
+    return int(number)
+
+
+_SECTIONS = ("table", "grid", "options", "problem_overrides")
+
+
+def _check_sections(raw: dict[str, Any], source: str) -> None:
+    for key in _SECTIONS:
+        if key in raw and not isinstance(raw[key], dict):
+            raise ParameterError(key, f"expected a table ([{key}]) in {source}, got "
+                                 f"{raw[key]!r}")
 
 
 def _parse_scalar(value: str) -> Any:
@@ -236,6 +265,9 @@ def parse_spec(raw: dict[str, Any], name: str, source: str,
     import copy
 
     raw = copy.deepcopy(raw)
+    if not isinstance(raw, dict):
+        raise ParameterError(source, "expected a TOML table of sections")
+    _check_sections(raw, source)
     problem_over = dict(raw.get("problem_overrides", {}))
     for key, value in (overrides or {}).items():
         if key.startswith(_SPEC_PREFIXES):
@@ -246,6 +278,7 @@ def parse_spec(raw: dict[str, Any], name: str, source: str,
     if unknown:
         raise ParameterError(unknown[0], f"unknown section in {source}; expected table, grid, "
                              "options, problem_overrides")
+    _check_sections(raw, source)
     table = raw.get("table", {})
     bad = sorted(set(table) - {"adapter", "problem", "batch_size", "description"})
     if bad:
@@ -254,15 +287,9 @@ def parse_spec(raw: dict[str, Any], name: str, source: str,
     for key in ("adapter", "problem"):
         if not isinstance(table.get(key), str):
             raise ParameterError(f"table.{key}", f"missing in {source} (a name)")
-    try:
-        batch_size = int(table.get("batch_size", 16))
-    except (TypeError, ValueError):
-        raise ParameterError("table.batch_size", "expected an integer in [1, 100000]") from None
-    if not 1 <= batch_size <= 100000:
-        raise ParameterError("table.batch_size", f"{batch_size} is out of range, expected "
-                             "[1, 100000]")
+    batch_size = _int("table.batch_size", table.get("batch_size", 16), 1, 100000)
     grid = raw.get("grid", {})
-    if not isinstance(grid, dict) or not grid:
+    if not grid:
         raise ParameterError("grid", f"missing in {source}: at least one axis [grid.NAME]")
     axes = tuple(_axis(k, v, source) for k, v in grid.items())
     spec = BuildSpec(name, table["adapter"], table["problem"], batch_size, axes,
@@ -290,9 +317,8 @@ def spec_path(name_or_path: str | Path) -> Path:
 
 def load_spec(name_or_path: str | Path, overrides: dict[str, str] | None = None) -> BuildSpec:
     """Read and validate a build spec file (``--set`` overrides applied)."""
+    from castopt.problems import read_toml
+
     path = spec_path(name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(str(path), f"not valid TOML: {exc}") from None
+    raw = read_toml(path)
     return parse_spec(raw, path.stem, str(path), overrides)

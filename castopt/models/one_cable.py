@@ -161,6 +161,11 @@ class OneCable:
         SCHEMA.sections["model"]["u_max"].check("u_max", self.u_max)
         for key in ("N", "substeps", "tf_max", "max_crossings", "crossings_limit", "tol"):
             SCHEMA.sections["solver"][key].check(f"solver.{key}", getattr(self, key))
+        if self.max_crossings > self.crossings_limit:
+            raise ParameterError(
+                "solver.max_crossings",
+                f"{self.max_crossings} exceeds solver.crossings_limit = {self.crossings_limit}; "
+                "expected solver.max_crossings <= solver.crossings_limit")
 
     @classmethod
     def from_file(cls, pf: ProblemFile) -> OneCable:
