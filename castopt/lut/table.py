@@ -205,10 +205,12 @@ class LookupTable:
                                      f"attributes {missing})")
                 _check_attrs(p, attrs)
                 if not allow_incomplete and int(attrs["complete"]) != 1:
+                    # a build in progress lives in OUT.journal/partial.h5
+                    target = p.parent.with_suffix("") if p.parent.suffix == ".journal" else p
                     raise TableError(
                         f"{p}: the build is incomplete ({attrs['n_done']} of "
                         f"{attrs['n_points']} points done); finish it with "
-                        f"`castopt lut build SPEC --out {p} --resume`")
+                        f"`castopt lut build SPEC --out {target} --resume`")
                 if expect is not None:
                     cls._check_expect(p, attrs, expect)
                 order = _json_list(p, f, "axes", "order")
