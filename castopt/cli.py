@@ -1,12 +1,22 @@
 """The ``castopt`` command line: parse, call the library, print.
 
-Every command takes ``--json`` (the result as JSON on stdout) and ``--set KEY=VALUE`` (override a
-problem-file parameter). Errors are printed to stderr with a non-zero exit code: 2 for bad input,
-1 for a solver or run failure.
+Every command takes ``--json`` (the result as strict JSON on stdout: non-finite numbers are
+``null``) and ``--set KEY=VALUE`` (override a problem-file parameter), after the command or after
+its group (``castopt solve --json one_cable`` = ``castopt solve one_cable --json``; ``--set``
+items of both positions are merged). A command that reads no problem file rejects ``--set``.
+
+Exit codes: 0 success; 2 bad input (a parameter out of range, a problem file of the wrong kind,
+an input file that is missing, unreadable or not a table, an output that cannot be written or
+would be overwritten -- :class:`ParameterError`, :class:`TableError`, :class:`OSError`); 1 a
+computation that did not succeed (a solve, a check, a run). Every non-zero exit prints a one-line
+reason on stderr; the JSON result, when there is one, stays on stdout. Any other exception is an
+internal error (exit 1, one line; the traceback with ``CASTOPT_DEBUG=1``).
 
 Commands live in :mod:`castopt.commands`, one module each, listed in :data:`COMMANDS`; each exposes
 ``register(subparsers, common)`` and sets ``func`` on its parser to a callable
-``func(args) -> dict`` whose result is printed.
+``func(args)`` returning a dict, ``(dict, exit code)`` or ``(dict, exit code, reason)``. A command
+with sub-commands gives its group parser ``parents=[group_parser()]``; a leaf parser that reads no
+problem file sets ``set_defaults(accepts_set=False)``.
 """
 
 from __future__ import annotations
@@ -14,7 +24,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
+import os
 import sys
+import traceback
 from collections.abc import Sequence
 from typing import Any
 
@@ -38,6 +51,24 @@ def common_parser() -> argparse.ArgumentParser:
         help="override a problem-file parameter (section.field or field); repeatable",
     )
     return common
+
+
+#: Destinations of the group-level ``--json``/``--set`` (merged into ``json``/``set`` by main).
+_GROUP_JSON, _GROUP_SET = "group_json", "group_set"
+
+
+def group_parser() -> argparse.ArgumentParser:
+    """``--json``/``--set`` for a command group (``solve``, ``lut``, ``simulate``).
+
+    They are stored apart from the sub-command's own, so that the sub-command's defaults do not
+    drop them; :func:`main` merges both.
+    """
+    group = argparse.ArgumentParser(add_help=False)
+    group.add_argument("--json", dest=_GROUP_JSON, action="store_true", default=False,
+                       help="print the result as JSON on stdout")
+    group.add_argument("--set", dest=_GROUP_SET, action="append", default=[],
+                       metavar="KEY=VALUE", help="override a problem-file parameter; repeatable")
+    return group
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,9 +99,9 @@ def _to_jsonable(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return _to_jsonable(obj.tolist())
     if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None if np.isnan(obj) else ("inf" if obj > 0 else "-inf")
+        return _to_jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None  # strict JSON has no NaN/Infinity
     if hasattr(obj, "value") and hasattr(obj, "name") and not isinstance(obj, str | int | float):
         return obj.value  # enums
     return obj
@@ -98,12 +129,48 @@ def format_text(result: dict[str, Any], indent: int = 0) -> str:
     return "\n".join(lines)
 
 
+def _merge_common(args: argparse.Namespace) -> None:
+    """Merge the group-level ``--json``/``--set`` into the command's; validate ``--set``."""
+    from castopt.params import parse_overrides
+
+    args.json = bool(getattr(args, "json", False) or getattr(args, _GROUP_JSON, False))
+    args.set = [*getattr(args, _GROUP_SET, []), *(getattr(args, "set", None) or [])]
+    for name in (_GROUP_JSON, _GROUP_SET):
+        if hasattr(args, name):
+            delattr(args, name)
+    parse_overrides(args.set)  # a malformed item is always bad input
+    if args.set and not getattr(args, "accepts_set", True):
+        raise ParameterError("--set", f"this command reads no problem file, so there is nothing "
+                             f"to override (got {args.set})")
+
+
+def _failure_reason(result: Any) -> str:
+    """One line saying why a command that returned a non-zero exit code failed."""
+    if isinstance(result, dict):
+        for key in ("status", "error", "message"):
+            if result.get(key) not in (None, "", "success"):
+                return f"{key}: {_to_jsonable(result[key])}"
+        if result.get("ok") is False:
+            return "not ok (see the result)"
+    return "the command did not succeed (see the result)"
+
+
+def _run(args: argparse.Namespace) -> tuple[Any, int, str | None]:
+    """Call the command; ``(result, exit code, failure reason)``."""
+    out = args.func(args)
+    if isinstance(out, tuple):
+        result, code, *rest = out
+        return result, int(code), (rest[0] if rest else None)
+    return out, 0, None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``castopt`` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        result = args.func(args)
+        _merge_common(args)
+        result, exit_code, reason = _run(args)
     except ParameterError as exc:
         print(f"castopt: error: {exc}", file=sys.stderr)
         return 2
@@ -111,19 +178,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"castopt: solve failed: {exc}", file=sys.stderr)
         return 1
     except TableError as exc:
+        # A table error is about an input or output table file (missing, foreign, damaged, not
+        # matching the problem, would be overwritten): bad input, unless it says otherwise.
         print(f"castopt: table error: {exc}", file=sys.stderr)
-        return 1
+        return int(getattr(exc, "exit_code", 2))
     except CastoptError as exc:
         print(f"castopt: error: {exc}", file=sys.stderr)
         return 1
-    exit_code = 0
-    if isinstance(result, tuple):
-        result, exit_code = result
+    except OSError as exc:
+        where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        why = exc.strerror or str(exc)
+        print(f"castopt: error: {where + ': ' if where else ''}{why}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # the safety net of the command line
+        msg = " ".join(str(exc).split())
+        print(f"castopt: internal error: {type(exc).__name__}: {msg}", file=sys.stderr)
+        if os.environ.get("CASTOPT_DEBUG") == "1":
+            traceback.print_exc()
+        return 1
     if result is not None:
         if args.json:
-            print(json.dumps(_to_jsonable(result), indent=2))
+            print(json.dumps(_to_jsonable(result), indent=2, allow_nan=False))
         else:
             print(format_text(_to_jsonable(result)))
+    if exit_code != 0:
+        reason = " ".join(str(reason or _failure_reason(result)).split())
+        name = " ".join(str(getattr(args, k)) for k in ("command", "problem", "lut_action",
+                                                       "system") if getattr(args, k, None))
+        print(f"castopt: {name} failed: {reason}", file=sys.stderr)
     return exit_code
 
 

@@ -11,9 +11,9 @@ import argparse
 import importlib
 import pkgutil
 import time
-from pathlib import Path
 
 import castopt.figures as figures_pkg
+from castopt.commands._util import output_dir
 from castopt.errors import ParameterError
 from castopt.params import parse_overrides
 
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> dict:
     if unknown:
         raise ParameterError("NAME", f"unknown figure {unknown[0]!r}; available: {available()}")
     overrides = parse_overrides(args.set)
-    out = Path(args.out)
+    out = output_dir(args.out)
     written = {}
     for name in names:
         start = time.perf_counter()

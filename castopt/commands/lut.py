@@ -4,7 +4,12 @@
   [--resume] [--force]`` — SPEC is a name under ``lut/`` or a path; ``--set`` changes the spec
   (``table.*``, ``grid.*``, ``options.*``) or the problem file (any other key).
 * ``castopt lut info FILE`` — what the table holds and how it was made.
-* ``castopt lut check FILE [--strict]`` — integrity; exits 1 on any problem.
+* ``castopt lut check FILE [--strict]`` — integrity; exits 1 on any problem found in the file,
+  2 when there is no readable file to check.
+
+``lut info`` and ``lut check`` read no problem file and reject ``--set``. A :class:`TableError`
+(missing, foreign or damaged file, a table that would be overwritten) exits 2, see
+:mod:`castopt.cli`.
 """
 
 from __future__ import annotations
@@ -17,8 +22,10 @@ from castopt.params import parse_overrides
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add the ``lut`` command and its sub-commands."""
+    from castopt.cli import group_parser
+
     parser = sub.add_parser("lut", help="build, inspect and check lookup tables",
-                            parents=[common])
+                            parents=[group_parser()])
     actions = parser.add_subparsers(dest="lut_action", metavar="ACTION")
     actions.required = True
 
@@ -42,13 +49,13 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     i.add_argument("file", metavar="FILE")
     i.add_argument("--allow-incomplete", action="store_true",
                    help="also summarise an unfinished build")
-    i.set_defaults(func=run_info)
+    i.set_defaults(func=run_info, accepts_set=False)
 
     c = actions.add_parser("check", help="verify a table (exit 1 on any problem)",
                            parents=[common])
     c.add_argument("file", metavar="FILE")
     c.add_argument("--strict", action="store_true", help="count failed points as problems")
-    c.set_defaults(func=run_check)
+    c.set_defaults(func=run_check, accepts_set=False)
 
 
 def run_build(args: argparse.Namespace) -> dict:
@@ -75,9 +82,15 @@ def run_info(args: argparse.Namespace) -> dict:
     return LookupTable.load(args.file, allow_incomplete=args.allow_incomplete).summary()
 
 
-def run_check(args: argparse.Namespace) -> tuple[dict, int]:
+def run_check(args: argparse.Namespace) -> tuple[dict, int, str | None]:
     """Check a table; exit code 1 when any problem is found."""
+    from castopt.commands._util import input_file
     from castopt.lut.table import check_table
 
+    input_file(args.file)  # no file to check is bad input (2); a damaged one is a finding (1)
     report = check_table(args.file, strict=args.strict)
-    return report, 0 if report["ok"] else 1
+    if report["ok"]:
+        return report, 0, None
+    problems = report.get("problems") or ["not ok"]
+    more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+    return report, 1, f"{args.file}: {problems[0]}{more}"

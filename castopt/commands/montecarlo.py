@@ -10,7 +10,6 @@ import argparse
 import json
 import shlex
 import sys
-from pathlib import Path
 from typing import Any
 
 from castopt.params import parse_overrides
@@ -32,25 +31,29 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the study and return its summary."""
+    from castopt.commands._util import output_dir
     from castopt.errors import ParameterError
     from castopt.sim.montecarlo import CONTROLLERS, markdown_table, run_montecarlo
 
     if args.trials < 1:
         raise ParameterError("--trials", f"must be >= 1, got {args.trials}")
+    if args.seed < 0:
+        raise ParameterError("--seed", f"must be >= 0, got {args.seed}")
+    if args.workers is not None and args.workers < 1:
+        raise ParameterError("--workers", f"must be >= 1 (default: all cores), got {args.workers}")
     ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     bad = [c for c in ctrls if c not in CONTROLLERS]
     if bad or not ctrls:
         raise ParameterError("--controllers", f"unknown {bad}; expected some of {CONTROLLERS}")
     overrides = parse_overrides(args.set)
+    d = output_dir(args.out) if args.out is not None else None  # before hours of trials
     res = run_montecarlo(args.trials, args.seed, args.workers, ctrls, overrides,
                          progress=not args.no_progress)
     command = " ".join(shlex.quote(a) for a in ["castopt", *sys.argv[1:]])
     table = markdown_table(res)
     out = {"trials": res["trials"], "seed": res["seed"], "workers": res["workers"],
            "wall_time_s": res["wall_time"], "command": command, "summary": res["summary"]}
-    if args.out:
-        d = Path(args.out)
-        d.mkdir(parents=True, exist_ok=True)
+    if d is not None:
         (d / "montecarlo.md").write_text(
             f"Command: `{command}`\n\n{res['trials']} trials, {res['workers']} workers, "
             f"{res['wall_time']:.1f} s\n\n{table}\n")

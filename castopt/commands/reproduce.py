@@ -14,13 +14,15 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     parser.add_argument("--out", default="out", help="output folder (default: out)")
     parser.add_argument("--quick", action="store_true",
                         help="coarser grids and fewer trials (under 5 minutes on 2 cores)")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, accepts_set=False)
 
 
 def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     """Run the reproduction; exit code 1 when a figure or a claim could not be made."""
+    from castopt.commands._util import output_dir
     from castopt.reproduce import run as reproduce
 
+    output_dir(args.out)
     progress = None if args.json else (lambda line: print(f"... {line}", file=sys.stderr,
                                                           flush=True))
     report = reproduce(args.out, quick=args.quick, progress=progress)
@@ -31,4 +33,9 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
                    "figures": {k: v.get("path", "FAILED: " + v.get("error", ""))
                                for k, v in summary["figures"].items()},
                    "claims": {c.name: f"{c.ours} (agree: {c.agree})" for c in report.claims}}
-    return summary, 0 if report.ok else 1
+    if report.ok:
+        return summary, 0
+    bad_figures = [k for k, v in report.summary()["figures"].items() if "error" in v]
+    bad_claims = [c.name for c in report.claims if c.agree is False]
+    return summary, 1, (f"figures not made: {bad_figures or 'none'}; claims that do not agree: "
+                        f"{bad_claims or 'none'} (see {args.out}/REPORT.md)")

@@ -18,15 +18,19 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from castopt.errors import ParameterError
 from castopt.params import parse_overrides
+
+#: Largest target speed of ``--target-motion constant_velocity`` [m/s] (the paper's 0.5 m/s).
+MAX_TARGET_SPEED = 0.5
 
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add ``simulate`` and its systems."""
+    from castopt.cli import group_parser
     from castopt.sim.planar_control import STEERING_LAWS, TARGET_MOTIONS
 
-    parser = sub.add_parser("simulate", help="run one closed-loop simulation", parents=[common])
+    parser = sub.add_parser("simulate", help="run one closed-loop simulation",
+                            parents=[group_parser()])
     systems = parser.add_subparsers(dest="system", metavar="SYSTEM")
     systems.required = True
     planar = systems.add_parser(
@@ -57,18 +61,26 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
 
 def run_planar(args: argparse.Namespace) -> dict[str, Any]:
     """Simulate one planar cast and return its summary."""
-    from castopt.problems import load_problem_file
+    from castopt.commands._util import check_range, load_problem, output_dir
     from castopt.sim.planar_cast import simulate_cast
     from castopt.sim.planar_control import STEERING_LAWS, TARGET_MOTIONS
 
+    check_range("--target", args.target, unit="m")
+    check_range("--target-y", args.target_y, unit="m")
+    check_range("--speed", args.speed, 0.0, MAX_TARGET_SPEED, unit="m/s")
+    check_range("--noise", args.noise, 0.0, unit="m")
+    check_range("--delay", args.delay, 0.0, unit="s")
+    check_range("--catch-radius", args.catch_radius, 0.0, lower_open=True, unit="m")
     overrides = parse_overrides(args.set)
     if args.target is not None:
         overrides["task.target_x"] = str(args.target)
     if args.target_y is not None:
         overrides["task.target_y"] = str(args.target_y)
-    pf = load_problem_file(args.problem, overrides)
-    if pf.kind != "planar_manipulator":
-        raise ParameterError("--problem", f"expected a planar_manipulator problem, got {pf.kind}")
+    if args.catch_radius is not None:  # the criterion of every path (impulse and closed loop)
+        overrides["steering.catch_radius"] = repr(float(args.catch_radius))
+    pf = load_problem(args.problem, overrides, "planar_manipulator")
+    if args.out is not None:
+        output_dir(args.out)
     from castopt.models.planar_manipulator import PlanarManipulatorParams
 
     P = PlanarManipulatorParams.from_mapping(pf.values["model"]).as_array()
@@ -83,7 +95,7 @@ def run_planar(args: argparse.Namespace) -> dict[str, Any]:
     summary["controller"] = args.controller
     summary["target_motion"] = args.target_motion
     summary["problem_digest"] = pf.digest()
-    if args.out:
+    if args.out is not None:
         out = Path(args.out)
         summary["command"] = " ".join(shlex.quote(a) for a in ["castopt", *sys.argv[1:]])
         result.summary = summary

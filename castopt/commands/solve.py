@@ -26,7 +26,9 @@ def adapters() -> dict[str, object]:
 
 def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """Add ``solve`` and one sub-command per problem."""
-    parser = sub.add_parser("solve", help="solve one problem instance", parents=[common])
+    from castopt.cli import group_parser
+
+    parser = sub.add_parser("solve", help="solve one problem instance", parents=[group_parser()])
     problems = parser.add_subparsers(dest="problem", metavar="PROBLEM")
     problems.required = True
     for name, module in adapters().items():

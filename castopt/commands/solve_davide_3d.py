@@ -6,8 +6,8 @@ import argparse
 import math
 from typing import Any
 
+from castopt.commands._util import load_problem
 from castopt.params import parse_overrides
-from castopt.problems import load_problem_file
 
 HELP = "DAVIDE 3D minimum time: tf, throwing angle, switching structure, status"
 
@@ -24,13 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="optimise alpha0 globally (default when no angle is given)")
 
 
-def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str, Any], int, str]:
     """Solve one instance; return the result (``status`` says if it succeeded) and exit code."""
     import numpy as np
 
     from castopt.models.davide_ocp import DavideMinTime
 
-    pf = load_problem_file(args.problem, parse_overrides(args.set))
+    pf = load_problem(args.problem, parse_overrides(args.set), "davide_3d")
     target = np.asarray(args.target if args.target is not None
                         else pf.values["targets"]["default"], dtype=float)
     solver = DavideMinTime.from_file(pf)
@@ -53,4 +53,7 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
                         "tf": [None if not np.isfinite(t) else float(t) for t in res.sweep.tf],
                         "status": [s.value for s in res.sweep.status]}
         out["local_solves"] = res.candidates
-    return out, 0 if res.success else 1
+    if res.success:
+        return out, 0
+    msg = f": {res.message}" if res.message else ""
+    return out, 1, f"status {res.status.value} at target {target.tolist()}{msg}"

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from castopt.commands._util import load_problem
 from castopt.params import parse_overrides
-from castopt.problems import load_problem_file
 
 HELP = "1-cable minimum-time problem (Problem 2): tf, arcs, switching times, status"
 
@@ -21,11 +21,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="analytic (Pontryagin) or numeric (multiple shooting + refinement)")
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Solve one instance and return the result as a dict."""
+def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int, str]:
+    """Solve one instance; the result, with exit code 1 and a reason unless it succeeded."""
     from castopt.models.one_cable import OneCable
 
-    pf = load_problem_file(args.problem, parse_overrides(args.set))
+    pf = load_problem(args.problem, parse_overrides(args.set), "one_cable")
     d = pf.values["defaults"]
     x0 = d["x0"] if args.x0 is None else args.x0
     v0 = d["v0"] if args.v0 is None else args.v0
@@ -47,4 +47,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                    for a in sol.arcs]
     out["switching_times"] = list(sol.switching_times)
     out["crossing_times"] = list(sol.crossing_times)
+    if out["status"] != "success":
+        return out, 1, f"status {out['status']} for x0={x0}, v0={v0}, xt={xt}"
     return out

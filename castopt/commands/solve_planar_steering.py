@@ -8,11 +8,10 @@ closest reachable point.
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
+from castopt.commands._util import load_problem
 from castopt.params import parse_overrides
-from castopt.problems import load_problem_file
 
 HELP = "planar steering (Problem 10): tension profile, tf and miss for a target"
 
@@ -39,11 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "constant tension (constant, the online form)")
 
 
-def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
+def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str, Any], int, str]:
     """Solve one target; returns ``(result, exit code)`` (1 unless the status is success)."""
     from castopt.models.planar_steering import PlanarSteering
 
-    pf = load_problem_file(args.problem, parse_overrides(args.set))
+    pf = load_problem(args.problem, parse_overrides(args.set), "planar_steering")
     d = pf.values["defaults"]
     tx, ty = (d["target_x"], d["target_y"]) if args.target is None else args.target
     if ty is None:
@@ -54,8 +53,7 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
                            "throw_state": steering.xi0.tolist(),
                            "departure_point_H": steering.H.tolist(), **result.as_dict()}
     if not result.success:
-        print(f"castopt: {result.status.value}: {result.message}", file=sys.stderr)
-        return out, 1
+        return out, 1, f"{result.status.value}: {result.message}"
     return out, 0
 
 

@@ -102,7 +102,7 @@ class TargetMotion:
         if self.kind not in MOTIONS:
             raise ParameterError("--target-motion", f"unknown motion {self.kind!r}; expected "
                                  f"one of {MOTIONS}")
-        if not 0.0 <= self.speed <= self.max_speed + 1e-12:
+        if not (math.isfinite(self.speed) and 0.0 <= self.speed <= self.max_speed + 1e-12):
             raise ParameterError("target.speed", f"{self.speed} m/s, expected in "
                                  f"[0, {self.max_speed}]")
         n = math.hypot(*self.direction)
@@ -153,9 +153,13 @@ class Camera:
     def __init__(self, motion: TargetMotion, period: float = 0.0625, delay: float = 0.02,
                  sigma: float = 0.004, seed: int = 0, vision: bool = False,
                  dropout: float = 0.0) -> None:
-        if period <= 0 or delay < 0 or sigma < 0 or not 0 <= dropout <= 1:
-            raise ParameterError("camera", "period > 0, delay >= 0, sigma >= 0, dropout in "
-                                 "[0, 1] expected")
+        for name, value, ok, expected in (
+                ("camera.period", period, period > 0, "> 0 s"),
+                ("camera.delay", delay, delay >= 0, ">= 0 s"),
+                ("camera.sigma", sigma, sigma >= 0, ">= 0 m"),
+                ("camera.dropout", dropout, 0 <= dropout <= 1, "in [0, 1]")):
+            if not (math.isfinite(value) and ok):  # NaN fails every comparison: checked too
+                raise ParameterError(name, f"got {value}, expected a finite value {expected}")
         self.motion = motion
         self.period, self.delay, self.sigma = float(period), float(delay), float(sigma)
         self.rng = np.random.default_rng(seed)
@@ -274,7 +278,7 @@ class ClosedLoop:
         self.P = params.as_array() if plant_P is None else np.asarray(plant_P, float)
         self.catch_radius = float(values["steering"]["catch_radius"] if catch_radius is None
                                   else catch_radius)
-        if not self.catch_radius > 0:
+        if not (math.isfinite(self.catch_radius) and self.catch_radius > 0):
             raise ParameterError("catch_radius", f"must be > 0 m, got {self.catch_radius}")
 
     def run(self, start: dict[str, Any] | None = None) -> ClosedLoopResult:

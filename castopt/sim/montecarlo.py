@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from castopt.errors import ParameterError
+
 CONTROLLERS = ("impulse", "variational", "resolve")
 PERTURBED = ("a1", "l1", "m1", "I1", "m3", "I3")
 
@@ -130,6 +132,16 @@ def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
     from castopt.online.table import resolve_table
     from castopt.problems import load_problem_file
 
+    if int(trials) != trials or trials < 1:
+        raise ParameterError("trials", f"must be an integer >= 1, got {trials}")
+    if int(seed) != seed or seed < 0:
+        raise ParameterError("seed", f"must be an integer >= 0, got {seed}")
+    if workers is not None and (int(workers) != workers or workers < 1):
+        raise ParameterError("workers", f"must be an integer >= 1 or None (all cores), got "
+                             f"{workers}")
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown or not controllers:
+        raise ParameterError("controllers", f"unknown {unknown}; expected some of {CONTROLLERS}")
     overrides = overrides or {}
     pf = load_problem_file("planar_manipulator", overrides)
     path, source = None, None

@@ -1,0 +1,88 @@
+"""Helpers shared by the command modules: problem files of the right kind, output folders,
+option ranges. Every check raises :class:`castopt.errors.ParameterError` naming the option."""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from castopt.errors import ParameterError
+
+
+def load_problem(name: str, overrides: dict[str, str] | None, kind: str,
+                 option: str = "--problem") -> Any:
+    """Read problem file ``name``, check it is of ``kind``, then apply ``overrides``.
+
+    The kind is checked before the overrides, so a file of the wrong kind is reported as such
+    (not as an unknown ``--set`` key or a missing section).
+    """
+    from castopt.problems import load_problem_file
+
+    pf = load_problem_file(name)
+    if pf.kind != kind:
+        raise ParameterError(option, f"{pf.source} is a problem file of kind {pf.kind!r}; this "
+                             f"command expects kind {kind!r}")
+    return pf.with_overrides(overrides) if overrides else pf
+
+
+def output_dir(path: str | None, option: str = "--out") -> Path:
+    """Create (if needed) and return the writable output folder ``path``.
+
+    Checked before any computation, so a run never fails only after its work is done.
+    """
+    if path is None or not str(path).strip():
+        raise ParameterError(option, "empty path; give the output folder")
+    d = Path(path)
+    if d.exists() and not d.is_dir():
+        raise ParameterError(option, f"{d} exists and is not a folder")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=d):
+            pass
+    except OSError as exc:
+        raise ParameterError(option, f"{d} is not a writable folder "
+                             f"({exc.strerror or exc})") from None
+    return d
+
+
+def check_range(option: str, value: float | None, lower: float | None = None,
+                upper: float | None = None, lower_open: bool = False, unit: str = "") -> None:
+    """``value`` finite and within ``[lower, upper]`` (``(lower, …`` when ``lower_open``).
+
+    ``None`` (option not given) passes.
+    """
+    if value is None:
+        return
+    lo = "" if lower is None else ("(" if lower_open else "[") + f"{lower:g}"
+    hi = "" if upper is None else f"{upper:g}]"
+    expected = (f"in {lo}, {hi}" if lower is not None and upper is not None
+                else f"{'>' if lower_open else '>='} {lower:g}" if lower is not None
+                else f"<= {upper:g}" if upper is not None else "finite")
+    unit = f" {unit}" if unit else ""
+    ok = math.isfinite(value)
+    if ok and lower is not None:
+        ok = value > lower if lower_open else value >= lower
+    if ok and upper is not None:
+        ok = value <= upper
+    if not ok:
+        raise ParameterError(option, f"got {value:g}{unit}, expected a finite value {expected}"
+                             f"{unit}")
+
+
+def input_file(path: str, option: str = "FILE") -> Path:
+    """``path`` as an existing, readable regular file (else :class:`ParameterError`)."""
+    p = Path(path)
+    if not str(path).strip():
+        raise ParameterError(option, "empty path")
+    if not p.exists():
+        raise ParameterError(option, f"{p}: no such file")
+    if not p.is_file():
+        raise ParameterError(option, f"{p}: not a regular file")
+    try:
+        with p.open("rb"):
+            pass
+    except OSError as exc:
+        raise ParameterError(option, f"{p}: cannot be read ({exc.strerror or exc})") from None
+    return p

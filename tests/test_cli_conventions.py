@@ -1,0 +1,326 @@
+"""Conventions every ``castopt`` command keeps (see :mod:`castopt.cli`).
+
+``--json``/``--set`` work before and after the sub-command; ``--set`` is refused where nothing
+reads it; bad input exits 2 and a failed computation 1, each with a one-line reason on stderr;
+wrong-kind problem files, unwritable outputs and out-of-range options are clear errors naming
+the option, never tracebacks; JSON output is strict (no NaN/Infinity).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from castopt import cli
+from castopt.cli import _to_jsonable, main
+from castopt.errors import ParameterError
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE = ROOT / "lut" / "one_cable.h5"
+
+
+def _strict(text: str) -> object:
+    """Parse JSON refusing the NaN/Infinity extensions."""
+
+    def refuse(token: str) -> None:
+        raise AssertionError(f"non-strict JSON token {token}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def run(capsys, argv: list[str]) -> tuple[int, str, str]:
+    code = main(argv)
+    cap = capsys.readouterr()
+    if code != 0:  # every failure says why, on one line, and never as a traceback
+        lines = [ln for ln in cap.err.splitlines() if ln.strip() and not ln.startswith("... ")]
+        assert lines, f"exit {code} with empty stderr for {argv}"
+        assert "Traceback" not in cap.err
+    if "--json" in argv and cap.out.strip():
+        _strict(cap.out)
+    return code, cap.out, cap.err
+
+
+@pytest.fixture
+def afile(tmp_path):
+    p = tmp_path / "afile"
+    p.write_text("x\n")
+    return p
+
+
+@pytest.fixture
+def rodir(tmp_path):
+    """A folder nothing can be written to (immutable for root, read-only otherwise)."""
+    d = tmp_path / "rodir"
+    d.mkdir()
+    if os.geteuid() == 0:
+        subprocess.run(["chattr", "+i", str(d)], check=True)
+    else:
+        d.chmod(0o500)
+    try:
+        (d / "probe").write_text("")
+    except OSError:
+        pass
+    else:  # pragma: no cover - the fixture itself failed
+        raise AssertionError(f"could not make {d} unwritable")
+    yield d
+    if os.geteuid() == 0:
+        subprocess.run(["chattr", "-i", str(d)], check=True)
+    else:
+        d.chmod(0o700)
+
+
+# 1. --json / --set at the group level -------------------------------------------------------
+
+def test_group_level_json_is_honoured(capsys):
+    code, after, _ = run(capsys, ["solve", "one_cable", "--method", "analytic", "--json"])
+    assert code == 0
+    code, before, _ = run(capsys, ["solve", "--json", "one_cable", "--method", "analytic"])
+    assert code == 0
+    a, b = _strict(after), _strict(before)
+    assert a["tf"] == b["tf"] and a["status"] == "success"
+    code, out, _ = run(capsys, ["lut", "--json", "info", str(TABLE)])
+    assert code == 0 and _strict(out)["problem"] == "one_cable"
+
+
+def test_group_level_set_is_applied_and_merged(capsys):
+    base = _strict(run(capsys, ["solve", "one_cable", "--method", "analytic", "--json"])[1])
+    code, out, _ = run(capsys, ["solve", "--set", "u_max=3", "one_cable", "--method", "analytic",
+                                "--set", "m=2", "--json"])
+    assert code == 0
+    res = _strict(out)
+    assert res["u_max"] == 3.0 and res["m"] == 2.0  # both positions, merged
+    assert res["tf"] != base["tf"]
+    # the group-level --set reaches the problem file: an out-of-range dt is refused by name
+    code, _, err = run(capsys, ["simulate", "--set", "sim.dt=0", "planar", "--json"])
+    assert code == 2 and "sim.dt" in err
+
+
+# 2. --set where no problem file is read; malformed --set --------------------------------------
+
+@pytest.mark.parametrize("argv", [["lut", "info", str(TABLE)], ["lut", "check", str(TABLE)],
+                                  ["reproduce"], ["lut", "--set", "a=1", "info", str(TABLE)]])
+def test_set_is_refused_where_nothing_reads_it(capsys, argv, monkeypatch):
+    import castopt.reproduce
+
+    monkeypatch.setattr(castopt.reproduce, "run", _must_not_run)
+    extra = [] if "--set" in argv else ["--set", "a=1"]
+    code, out, err = run(capsys, [*argv, *extra])
+    assert code == 2 and "--set" in err and out == ""
+
+
+@pytest.mark.parametrize("argv", [["solve", "one_cable", "--method", "analytic"],
+                                  ["lut", "info", str(TABLE)], ["reproduce"],
+                                  ["figures", "fig7", "--quick"], ["montecarlo", "--trials", "1"],
+                                  ["simulate", "planar"]])
+def test_malformed_set_is_always_bad_input(capsys, argv, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(capsys, [*argv, "--set", "foo"])
+    assert code == 2 and "KEY=VALUE" in err
+
+
+# 3. exit codes: bad input 2, failed computation 1 ---------------------------------------------
+
+def test_table_input_errors_exit_2(capsys, tmp_path, afile):
+    assert run(capsys, ["lut", "info", str(tmp_path / "nonexistent.h5")])[0] == 2
+    assert run(capsys, ["lut", "info", str(afile)])[0] == 2  # not HDF5
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(TABLE.read_bytes()[:4000])
+    assert run(capsys, ["lut", "info", str(cut)])[0] == 2  # damaged
+    assert run(capsys, ["lut", "check", str(tmp_path / "nonexistent.h5")])[0] == 2
+    assert run(capsys, ["lut", "check", str(tmp_path)])[0] == 2  # a folder, not a file
+    # a damaged file is what `lut check` is for: a finding, exit 1, with the reason
+    code, _, err = run(capsys, ["lut", "check", str(cut)])
+    assert code == 1 and str(cut) in err
+
+
+def test_refusing_to_overwrite_a_table_exits_2(capsys, tmp_path):
+    out = tmp_path / "one_cable.h5"
+    shutil.copy(TABLE, out)
+    before = out.read_bytes()
+    code, _, err = run(capsys, ["lut", "build", "one_cable", "--out", str(out), "--quiet"])
+    assert code == 2 and "--force" in err
+    assert out.read_bytes() == before
+
+
+# 4. a failure says so on stderr ---------------------------------------------------------------
+
+def test_infeasible_solve_exits_1_with_a_reason(capsys):
+    code, out, err = run(capsys, ["solve", "davide_3d", "--throw-angle", "0.3", "--json"])
+    res = _strict(out)
+    assert code == 1 and res["status"] != "success"
+    assert res["status"] in err and len(err.strip().splitlines()) == 1
+
+
+def test_unreachable_target_exits_1_with_one_reason(capsys):
+    code, out, err = run(capsys, ["solve", "planar_steering", "--target", "50", "--json"])
+    assert code == 1 and _strict(out)["status"] == "unreachable"
+    assert len(err.strip().splitlines()) == 1 and "closest reachable point" in err
+
+
+# 5. wrong-kind problem files, unwritable outputs, the safety net ------------------------------
+
+@pytest.mark.parametrize("argv, expected", [
+    (["solve", "one_cable", "--problem", "planar_steering"], "one_cable"),
+    (["solve", "planar_steering", "--problem", "one_cable"], "planar_steering"),
+    (["solve", "planar_steering", "--problem", "planar_manipulator"], "planar_steering"),
+    (["solve", "davide_3d", "--problem", "one_cable", "--throw-angle", "0.3"], "davide_3d"),
+    (["simulate", "planar", "--problem", "one_cable"], "planar_manipulator"),
+    (["solve", "one_cable", "--problem", "davide_3d", "--set", "u_max=3"], "one_cable"),
+])
+def test_wrong_kind_problem_file_is_named(capsys, argv, expected):
+    code, _, err = run(capsys, argv)
+    assert code == 2 and "--problem" in err and f"expects kind {expected!r}" in err
+
+
+def _must_not_run(*_args, **_kwargs):
+    raise AssertionError("the computation started although its output cannot be written")
+
+
+@pytest.mark.parametrize("argv", [["figures", "fig7", "--quick"], ["simulate", "planar"],
+                                  ["montecarlo", "--trials", "2", "--workers", "1"],
+                                  ["reproduce", "--quick"]])
+@pytest.mark.parametrize("where", ["afile", "rodir", "rodir/sub", ""])
+def test_unwritable_output_is_refused_before_computing(capsys, argv, where, request,
+                                                       monkeypatch):
+    import castopt.figures.fig7
+    import castopt.reproduce
+    import castopt.sim.montecarlo
+    import castopt.sim.planar_cast
+
+    for mod, name in ((castopt.figures.fig7, "make"), (castopt.reproduce, "run"),
+                      (castopt.sim.montecarlo, "run_montecarlo"),
+                      (castopt.sim.planar_cast, "simulate_cast")):
+        monkeypatch.setattr(mod, name, _must_not_run)
+    if where:
+        head, *rest = where.split("/")
+        where = str(Path(request.getfixturevalue(head), *rest))
+    code, _, err = run(capsys, [*argv, "--out", where])
+    assert code == 2 and "--out" in err
+    if where:
+        assert where in err
+
+
+def test_out_of_range_montecarlo_options(capsys):
+    for argv, option in ((["--seed", "-1"], "--seed"), (["--workers", "-1"], "--workers"),
+                         (["--workers", "0"], "--workers"), (["--trials", "0"], "--trials")):
+        code, _, err = run(capsys, ["montecarlo", *argv])
+        assert code == 2 and err.startswith(f"castopt: error: {option}:")
+
+
+def test_library_montecarlo_validates_before_working(monkeypatch):
+    import castopt.problems
+
+    monkeypatch.setattr(castopt.problems, "load_problem_file", _must_not_run)
+    from castopt.sim.montecarlo import run_montecarlo
+
+    for kwargs, field in (({"seed": -1}, "seed"), ({"workers": -1}, "workers"),
+                          ({"trials": 0}, "trials"), ({"controllers": ("nope",)}, "controllers")):
+        args = {"trials": 2, **kwargs}
+        with pytest.raises(ParameterError) as info:
+            run_montecarlo(**args, progress=False)
+        assert info.value.field == field
+
+
+def test_safety_net_oserror_and_internal_error(capsys, monkeypatch):
+    import castopt.commands.lut as lut_cmd
+
+    def oserror(_args):
+        raise PermissionError(13, "Permission denied", "/some/where.h5")
+
+    monkeypatch.setattr(lut_cmd, "run_info", oserror)
+    code, _, err = run(capsys, ["lut", "info", str(TABLE)])
+    assert code == 2 and "/some/where.h5" in err and "Permission denied" in err
+
+    def boom(_args):
+        raise KeyError("x0")
+
+    monkeypatch.setattr(lut_cmd, "run_info", boom)
+    monkeypatch.delenv("CASTOPT_DEBUG", raising=False)
+    code, _, err = run(capsys, ["lut", "info", str(TABLE)])
+    assert code == 1 and err.strip() == "castopt: internal error: KeyError: 'x0'"
+    monkeypatch.setenv("CASTOPT_DEBUG", "1")
+    assert main(["lut", "info", str(TABLE)]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+# 6. out-of-range simulate options; the catch radius applies on every path ---------------------
+
+@pytest.mark.parametrize("argv, option", [
+    (["--noise", "nan"], "--noise"), (["--noise", "-1"], "--noise"),
+    (["--delay", "-5"], "--delay"), (["--speed", "99"], "--speed"),
+    (["--speed", "nan"], "--speed"),
+    (["--catch-radius", "-1"], "--catch-radius"), (["--catch-radius", "nan"], "--catch-radius"),
+    (["--catch-radius", "0"], "--catch-radius"), (["--target", "inf"], "--target"),
+    (["--controller", "resolve", "--noise", "nan"], "--noise"),
+    (["--controller", "resolve", "--delay", "nan"], "--delay"),
+])
+def test_out_of_range_simulate_options(capsys, argv, option, monkeypatch):
+    import castopt.sim.planar_cast
+
+    monkeypatch.setattr(castopt.sim.planar_cast, "simulate_cast", _must_not_run)
+    code, _, err = run(capsys, ["simulate", "planar", *argv])
+    assert code == 2 and err.startswith(f"castopt: error: {option}:")
+
+
+def test_catch_radius_is_applied_on_the_impulse_path(capsys):
+    code, out, _ = run(capsys, ["simulate", "planar", "--json"])
+    default = _strict(out)
+    assert code == 0 and default["caught"] == (default["miss"] <= default["catch_radius"])
+    tiny = default["miss"] / 10
+    code, out, _ = run(capsys, ["simulate", "planar", "--catch-radius", repr(tiny), "--json"])
+    res = _strict(out)
+    assert code == 0 and res["catch_radius"] == pytest.approx(tiny)
+    assert res["miss"] == pytest.approx(default["miss"]) and res["caught"] is False
+
+
+def test_camera_and_motion_name_their_field():
+    from castopt.sim.closed_loop import Camera, ClosedLoop, TargetMotion
+
+    motion = TargetMotion((1.7, 0.0))
+    for kwargs, field in (({"sigma": math.nan}, "camera.sigma"), ({"delay": -1}, "camera.delay"),
+                          ({"period": 0}, "camera.period"), ({"dropout": 2}, "camera.dropout"),
+                          ({"delay": math.inf}, "camera.delay")):
+        with pytest.raises(ParameterError) as info:
+            Camera(motion, **kwargs)
+        assert info.value.field == field
+    with pytest.raises(ParameterError):
+        TargetMotion((1.7, 0.0), "constant_velocity", speed=math.nan)
+    from castopt.problems import load_problem_file
+
+    values = load_problem_file("planar_manipulator").values
+    for radius in (math.inf, math.nan, -1.0):
+        with pytest.raises(ParameterError) as info:
+            ClosedLoop(values, None, motion, catch_radius=radius)
+        assert info.value.field == "catch_radius"
+
+
+# 7. strict JSON -------------------------------------------------------------------------------
+
+def test_to_jsonable_maps_non_finite_to_null():
+    raw = {"a": np.float64("nan"), "b": float("inf"), "c": [np.float32("-inf"), 1.5],
+           "d": np.array([np.nan, 2.0]), "e": (np.int64(3), -math.inf)}
+    out = _to_jsonable(raw)
+    assert out == {"a": None, "b": None, "c": [None, 1.5], "d": [None, 2.0], "e": [3, None]}
+    json.dumps(out, allow_nan=False)
+
+
+def test_json_output_is_strict_even_for_non_finite_results(capsys, monkeypatch):
+    import castopt.commands.lut as lut_cmd
+
+    monkeypatch.setattr(lut_cmd, "run_info",
+                        lambda _a: {"x": float("nan"), "y": np.float64("inf"), "ok": 1})
+    code, out, _ = run(capsys, ["lut", "info", str(TABLE), "--json"])
+    assert code == 0 and _strict(out) == {"x": None, "y": None, "ok": 1}
+
+
+def test_every_command_module_is_registered():
+    parser = cli.build_parser()
+    names = set(parser._subparsers._group_actions[0].choices)
+    assert set(cli.COMMANDS) <= names
