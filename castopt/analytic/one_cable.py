@@ -334,6 +334,8 @@ def _optimal_chain(
 
 
 def _check(name: str, value: float) -> float:
+    if isinstance(value, str | bool):
+        raise ParameterError(name, f"expected a finite number, got {value!r}")
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -341,6 +343,25 @@ def _check(name: str, value: float) -> float:
     if not math.isfinite(number):
         raise ParameterError(name, f"must be finite (a real number in (-inf, inf)), got {value!r}")
     return number
+
+
+def check_instance(x0: float, v0: float, xt: float) -> tuple[float, float, float]:
+    """Validate an initial state and target of Problem 2; return them as floats.
+
+    Raises
+    ------
+    ParameterError
+        Naming the field: a value that is not a finite number, ``xt = 0`` or the start
+        ``(0, 0)``.
+    """
+    x0, v0, xt = _check("x0", x0), _check("v0", v0), _check("xt", xt)
+    if xt == 0.0:
+        raise ParameterError("xt", "must be non-zero: the origin cannot be reached at rest "
+                                   "(allowed: any finite xt != 0)")
+    if x0 == 0.0 and v0 == 0.0:
+        raise ParameterError("x0, v0", "the start (0, 0) is infeasible: at x = 0 the cable "
+                                       "exerts no force (allowed: any other finite state)")
+    return x0, v0, xt
 
 
 def solve_time_optimal(
@@ -369,18 +390,12 @@ def solve_time_optimal(
     ParameterError
         Non-finite values, ``xt = 0``, ``m <= 0``, ``u_max <= 0`` or the start ``(0, 0)``.
     """
-    x0, v0, xt = _check("x0", x0), _check("v0", v0), _check("xt", xt)
+    x0, v0, xt = check_instance(x0, v0, xt)
     m, u_max = _check("m", m), _check("u_max", u_max)
     if m <= 0.0:
         raise ParameterError("m", f"{m!r} is out of range, expected (0, inf) kg")
     if u_max <= 0.0:
         raise ParameterError("u_max", f"{u_max!r} is out of range, expected (0, inf) N")
-    if xt == 0.0:
-        raise ParameterError("xt", "must be non-zero: the origin cannot be reached at rest "
-                                   "(allowed: any finite xt != 0)")
-    if x0 == 0.0 and v0 == 0.0:
-        raise ParameterError("x0, v0", "the start (0, 0) is infeasible: at x = 0 the cable "
-                                       "exerts no force (allowed: any other finite state)")
     a = u_max / m
     flip = 1 if xt > 0.0 else -1
     X0, W, XT = flip * x0, flip * v0, flip * xt  # mirrored so that the target is at x > 0

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from castopt.analytic.one_cable import check_instance
 from castopt.errors import ParameterError, SolveError
 from castopt.ocp import (
     IpoptOptions,
@@ -68,20 +69,6 @@ SCHEMA = Schema(
         },
     },
 )
-
-
-def check_instance(x0: float, v0: float, xt: float) -> None:
-    """Validate an initial state and target; raise :class:`ParameterError` naming the field."""
-    for name, value in (("x0", x0), ("v0", v0), ("xt", xt)):
-        number = isinstance(value, int | float | np.floating | np.integer)
-        if not number or not math.isfinite(value):
-            raise ParameterError(name, f"must be a finite number, got {value!r}")
-    if xt == 0.0:
-        raise ParameterError("xt", "must be non-zero: the origin cannot be reached at rest "
-                                   "(allowed: any finite x_t != 0)")
-    if x0 == 0.0 and v0 == 0.0:
-        raise ParameterError("x0, v0", "the start (0, 0) is infeasible: at x = 0 the cable "
-                                       "exerts no force (allowed: any other finite state)")
 
 
 @dataclass(frozen=True)
@@ -179,7 +166,6 @@ class OneCable:
         """The Pontryagin time-optimal solution (closed form)."""
         from castopt.analytic.one_cable import solve_time_optimal
 
-        check_instance(x0, v0, xt)
         return solve_time_optimal(x0, v0, xt, m=self.m, u_max=self.u_max)
 
     # ---------------------------------------------------------------- numeric
