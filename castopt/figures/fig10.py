@@ -17,6 +17,20 @@ from castopt.models.davide_ocp import DavideMinTime, DavideResult
 from castopt.problems import load_problem_file
 
 
+def _heat_map(xs: np.ndarray, tf: np.ndarray, title: str):
+    """The figure: tf over the (x, y) target grid on the left, an empty right panel."""
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    im = ax.pcolormesh(xs, xs, tf, shading="nearest", cmap="viridis")
+    fig.colorbar(im, ax=ax, label="optimal tf [s]")
+    ax.set_aspect("equal")
+    ax.set_xlabel("target x [m]")
+    ax.set_ylabel("target y [m]")
+    ax.set_title(title)
+    return fig, ax, bx
+
+
 def global_optimum(solver: DavideMinTime, target: np.ndarray, quick: bool) -> DavideResult:
     """Global optimum over alpha0; ``quick``: an 8-angle sweep without continuation."""
     sweep = solver.sweep(target, n=8, continuation=False) if quick else None
@@ -50,7 +64,6 @@ def from_table(pf, path: Path = TABLE):
     throwing angle over distance x height; a query is rotated onto it. It is loaded with the
     digest check against the problem file, so a stale table is refused, not drawn.
     """
-    import matplotlib.pyplot as plt
 
     from castopt.lut.table import LookupTable
 
@@ -68,13 +81,7 @@ def from_table(pf, path: Path = TABLE):
     for beta in (0.0, 1.0, 2.5, 4.0):
         radial.append([float(table.query((r * math.cos(beta), r * math.sin(beta), z))["tf"])
                        for r in d])
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
-    im = ax.pcolormesh(xs, xs, tf, shading="nearest", cmap="viridis")
-    fig.colorbar(im, ax=ax, label="optimal tf [s]")
-    ax.set_aspect("equal")
-    ax.set_xlabel("target x [m]")
-    ax.set_ylabel("target y [m]")
-    ax.set_title(f"optimal tf at optimal α0 (z = {z:g} m), table range 1-2 m")
+    fig, ax, bx = _heat_map(xs, tf, f"optimal tf at optimal α0 (z = {z:g} m), table range 1-2 m")
     for beta, row in zip((0.0, 1.0, 2.5, 4.0), radial, strict=True):
         bx.plot(d, row, label=f"bearing {beta:g} rad")
     bx.set_xlabel("target distance [m]")
@@ -94,7 +101,6 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
 
     ``quick``: interpolated from the DAVIDE lookup table (:func:`from_table`) instead of solved.
     """
-    import matplotlib.pyplot as plt
 
     pf = load_problem_file("davide_3d", overrides)
     if quick:
@@ -119,13 +125,7 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
             if res.success:
                 tf[i, j] = res.tf
                 prev, prev_beta = res, beta
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
-    im = ax.pcolormesh(xs, xs, tf, shading="nearest", cmap="viridis")
-    fig.colorbar(im, ax=ax, label="optimal tf [s]")
-    ax.set_aspect("equal")
-    ax.set_xlabel("target x [m]")
-    ax.set_ylabel("target y [m]")
-    ax.set_title(f"optimal tf at optimal α0 (z = {tg['height']:g} m)")
+    fig, ax, bx = _heat_map(xs, tf, f"optimal tf at optimal α0 (z = {tg['height']:g} m)")
     r = np.hypot(*np.meshgrid(xs, xs))
     bx.plot(r.ravel(), tf.ravel(), "o", ms=4, label="grid targets")
     # quick: the symmetry check is left to `castopt reproduce`'s radial-symmetry claim
