@@ -134,42 +134,39 @@ def main(quick: bool = False) -> None:
             seed = solver.simulate_seed(tg[k], ALPHA0)
     assert first_guess is not None
 
+    def rockit_chain(problem_for):
+        """Solve the targets in order, each warm-started from the last success; the time of
+        each includes ``problem_for(k)`` (a build, or setting the target parameter)."""
+        tfs, times, its = [], [], []
+        guess = first_guess
+        for k in range(n):
+            t0 = time.perf_counter()
+            r = problem_for(k)
+            set_guess(r, guess)
+            try:
+                rs = rockit_solution(r, r["ocp"].solve())
+            except RuntimeError:
+                rs = {"tf": math.nan, "iterations": -1, "status": "failed"}
+            times.append(time.perf_counter() - t0)
+            tfs.append(rs["tf"])
+            its.append(rs["iterations"])
+            if "x" in rs:
+                guess = rs
+        return tfs, times, its
+
     # rockit rebuilt per target
-    r_tf, r_time, r_it = [], [], []
-    guess = first_guess
-    for k in range(n):
-        t0 = time.perf_counter()
-        r = build_rockit(geom, attach, tol, tg[k])
-        set_guess(r, guess)
-        try:
-            rs = rockit_solution(r, r["ocp"].solve())
-        except RuntimeError:
-            rs = {"tf": math.nan, "iterations": -1, "status": "failed"}
-        r_time.append(time.perf_counter() - t0)
-        r_tf.append(rs["tf"])
-        r_it.append(rs["iterations"])
-        if "x" in rs:
-            guess = rs
+    r_tf, r_time, r_it = rockit_chain(lambda k: build_rockit(geom, attach, tol, tg[k]))
 
     # rockit parametric
     t0 = time.perf_counter()
     rp = build_rockit(geom, attach, tol, None)
     build_param = time.perf_counter() - t0
-    p_tf, p_time, p_it = [], [], []
-    guess = first_guess
-    for k in range(n):
-        t0 = time.perf_counter()
+
+    def parametric(k):
         rp["ocp"].set_value(rp["target"], ca.DM(tg[k]))
-        set_guess(rp, guess)
-        try:
-            rs = rockit_solution(rp, rp["ocp"].solve())
-        except RuntimeError:
-            rs = {"tf": math.nan, "iterations": -1, "status": "failed"}
-        p_time.append(time.perf_counter() - t0)
-        p_tf.append(rs["tf"])
-        p_it.append(rs["iterations"])
-        if "x" in rs:
-            guess = rs
+        return rp
+
+    p_tf, p_time, p_it = rockit_chain(parametric)
 
     c_tf_a, r_tf_a, p_tf_a = map(np.array, (c_tf, r_tf, p_tf))
     dev_r = float(np.nanmax(np.abs(c_tf_a - r_tf_a)))
