@@ -3,12 +3,12 @@ option ranges. Every check raises :class:`castopt.errors.ParameterError` naming 
 
 from __future__ import annotations
 
-import math
 import tempfile
 from pathlib import Path
 from typing import Any
 
 from castopt.errors import ParameterError
+from castopt.params import Field
 
 
 def load_problem(name: str, overrides: dict[str, str] | None, kind: str,
@@ -49,26 +49,11 @@ def output_dir(path: str | None, option: str = "--out") -> Path:
 
 def check_range(option: str, value: float | None, lower: float | None = None,
                 upper: float | None = None, lower_open: bool = False, unit: str = "") -> None:
-    """``value`` finite and within ``[lower, upper]`` (``(lower, …`` when ``lower_open``).
-
-    ``None`` (option not given) passes.
-    """
-    if value is None:
-        return
-    lo = "" if lower is None else ("(" if lower_open else "[") + f"{lower:g}"
-    hi = "" if upper is None else f"{upper:g}]"
-    expected = (f"in {lo}, {hi}" if lower is not None and upper is not None
-                else f"{'>' if lower_open else '>='} {lower:g}" if lower is not None
-                else f"<= {upper:g}" if upper is not None else "finite")
-    unit = f" {unit}" if unit else ""
-    ok = math.isfinite(value)
-    if ok and lower is not None:
-        ok = value > lower if lower_open else value >= lower
-    if ok and upper is not None:
-        ok = value <= upper
-    if not ok:
-        raise ParameterError(option, f"got {value:g}{unit}, expected a finite value {expected}"
-                             f"{unit}")
+    """``value`` finite and within ``[lower, upper]`` (``(lower, …`` when ``lower_open``), by the
+    range check of :class:`castopt.params.Field`. ``None`` (option not given) passes."""
+    if value is not None:
+        Field("float", None, lower=lower, upper=upper, lower_open=lower_open,
+              unit=unit).check(option, value)
 
 
 def input_file(path: str, option: str = "FILE") -> Path:
