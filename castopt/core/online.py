@@ -216,7 +216,7 @@ def flight_u(xi: np.ndarray, u: float, hx: float, hy: float, tx: float, ty: floa
     best_d = (z[0] - tx) ** 2 + (z[1] - ty) ** 2
     best_t = 0.0
     best_kind = END_START
-    min_rd = (dx0 * z[2] + dy0 * z[3]) / r0
+    min_rd = _radial_speed(z, hx, hy)
     best_rd = min_rd
     phi0 = (z[0] - tx) * z[2] + (z[1] - ty) * z[3]
     t = 0.0
