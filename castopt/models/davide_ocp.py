@@ -31,6 +31,7 @@ import numpy as np
 
 from castopt.core.davide import pd_seed_flight, rk4_piecewise
 from castopt.errors import ParameterError, SolveError
+from castopt.models.davide_sqp import DavideSQP
 from castopt.models.davide import (
     CONTROL_NAMES,
     STATE_NAMES,
@@ -62,6 +63,8 @@ IN_PLANE_TOL = 1e-3
 #: Bounds of the throwing angle alpha0 as an NLP variable [rad]: two turns either way, room for a
 #: free local solve to move from any sweep angle without meeting its bound.
 ALPHA0_BOUND = 4 * math.pi
+#: Solvers of the warm-started grid solves (SolverSettings.method).
+METHODS = ("sqp", "ipopt")
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,11 @@ class SolverSettings:
         RK4 steps per arc of the independent re-integration of the refined controls.
     defect_tol
         Largest allowed end-state defect of that re-integration.
+    method
+        Solver of the warm-started grid solves (continuation along a sweep, a table batch or
+        a chain of targets, and a table entry seeding a new target): ``"sqp"`` (the active-set
+        SQP of :mod:`castopt.models.davide_sqp`, IPOPT when it does not converge, saying so in
+        the solution's message) or ``"ipopt"`` (IPOPT only). Cold starts always use IPOPT.
     """
 
     N: int = 40
@@ -99,6 +107,12 @@ class SolverSettings:
     refine_substeps: int = 20
     check_steps: int = 4000
     defect_tol: float = 1e-8
+    method: str = "sqp"
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ParameterError("solver.method", f"must be one of {', '.join(METHODS)}, got "
+                                                  f"{self.method!r}")
 
 
 @dataclass
@@ -225,6 +239,8 @@ class DavideMinTime:
                                        ipopt=IpoptOptions(tol=st.tol, max_iter=st.max_iter))
         self.refinement = SwitchingTimeRefinement.for_long_arcs(segments=st.refine_segments,
                                                   substeps=st.refine_substeps)
+        self.sqp = DavideSQP(geom, N=st.N, substeps=st.substeps, tf_bounds=(1e-3, st.tf_max),
+                             u_lower=self.u_lower)
 
     @classmethod
     def from_file(cls, pf: ProblemFile, g: float | None = None, u_max: float | None = None,
@@ -365,12 +381,12 @@ class DavideMinTime:
                     guess: Any = None) -> Solution:
         """Minimum time at a fixed throwing angle (never raises on solver failure).
 
-        Seeded from ``warm`` (primal-dual warm start), else ``guess``, else a simulated flight.
+        Seeded from ``warm`` (with ``method = "sqp"`` the active-set SQP, else a primal-dual
+        IPOPT warm start), else ``guess``, else a simulated flight.
         """
         target = np.asarray(target, dtype=float)
         if warm is not None:
-            return self.nlp.solve({"target": target}, fix_statics={"alpha0": alpha0},
-                                  warm_start=warm, raise_on_failure=False)
+            return self._warm_solve(target, warm, alpha0)
         if guess is None:
             guess = self.simulate_seed(target, alpha0)
         return self.nlp.solve({"target": target}, guess=guess, fix_statics={"alpha0": alpha0},
@@ -378,8 +394,32 @@ class DavideMinTime:
 
     def solve_free(self, target: np.ndarray, start: Solution) -> Solution:
         """Local solve with ``alpha0`` free, started from a (fixed-angle) solution."""
-        return self.nlp.solve({"target": np.asarray(target, dtype=float)}, guess=start,
-                              raise_on_failure=False)
+        return self._warm_solve(np.asarray(target, dtype=float), start, None)
+
+    def _warm_solve(self, target: np.ndarray, start: Solution, alpha0: float | None) -> Solution:
+        """A warm-started grid solve (``alpha0`` None: the angle free).
+
+        With ``method = "sqp"`` the active-set SQP runs first; when it does not converge IPOPT
+        solves from the same start and the SQP's status is kept in the solution's message.
+        """
+        fix = None if alpha0 is None else {"alpha0": alpha0}
+        note = ""
+        if self.settings.method == "sqp" and start.u.shape == (self.settings.N, 3):
+            angle = start.statics["alpha0"] if alpha0 is None else alpha0
+            sol = self.sqp.solve_grid(target, start.u, start.tf, angle,
+                                      free_alpha=alpha0 is None)
+            if sol.success:
+                return sol
+            note = f"{sol.message}; solved by IPOPT from the same start"
+        if "lam_x" in start.warm and alpha0 is not None:
+            sol = self.nlp.solve({"target": target}, fix_statics=fix, warm_start=start,
+                                 raise_on_failure=False)
+        else:
+            sol = self.nlp.solve({"target": target}, guess=start, fix_statics=fix,
+                                 raise_on_failure=False)
+        if note:
+            sol.message = f"{note}: {sol.message}" if sol.message else note
+        return sol
 
     def sweep(self, target: np.ndarray, n: int | None = None,
               relative: np.ndarray | None = None, continuation: bool = True) -> SweepResult:
@@ -462,6 +502,10 @@ class DavideMinTime:
         return float(np.max(np.abs(xf - goal)))
 
     # ------------------------------------------------------------------ global
+    def finish(self, target: np.ndarray, grid: Solution) -> DavideResult:
+        """Refine and check a converged free-angle grid optimum (as :meth:`optimise` does)."""
+        return self._finish(np.asarray(target, dtype=float), grid, None, None, [])
+
     def _finish(self, target: np.ndarray, grid: Solution, fixed: float | None,
                 sweep: SweepResult | None, candidates: list[dict[str, Any]]) -> DavideResult:
         beta = bearing(target)
@@ -585,9 +629,7 @@ class DavideMinTime:
             start = self.solve_fixed(target, prev.statics["alpha0"] + rotate_by, warm=prev)
             if not start.success:
                 return self.optimise(target)
-        sol = self.nlp.solve({"target": target}, warm_start=start, raise_on_failure=False)
-        if not sol.success:
-            sol = self.solve_free(target, start)
+        sol = self.solve_free(target, start)
         if not sol.success:
             return self.optimise(target)
         return self._finish(target, sol, None, None, [])
@@ -678,6 +720,8 @@ SCHEMA = Schema(
             # 1 (m, m/s): a larger end-state error is no hit at all
             "defect_tol": Field("float", 1e-8, lower=0.0, lower_open=True, upper=1.0,
                                 doc="largest end-state error of the independent check"),
+            "method": Field("str", "sqp", choices=METHODS,
+                            doc="solver of the warm-started grid solves (IPOPT for cold starts)"),
         },
     },
 )

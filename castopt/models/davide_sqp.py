@@ -1,0 +1,234 @@
+"""Warm-started DAVIDE solves by the structure-exploiting active-set SQP of
+:mod:`castopt.core.davide_sqp`.
+
+Two programs of the same minimum-time problem as :mod:`castopt.models.davide_ocp`:
+
+* :meth:`DavideSQP.solve_grid`: the multiple-shooting grid NLP (``N`` intervals of ``tf / N``,
+  ``substeps`` RK4 steps each, tensions piecewise constant) with the states eliminated. Its
+  optimum is the CasADi/IPOPT grid optimum; IPOPT's interior-point answer lies a little inside
+  the tension bounds (about 1e-6 N at ``tol = 1e-9``), so its ``tf`` is above this one by about
+  1e-8 s (measured in ``bench/bench_davide.py``), while this one has the bang-bang tensions on
+  their bounds exactly.
+* :meth:`DavideSQP.solve_arcs`: the switching-time problem of a bang-bang structure (arc
+  durations free, levels fixed, ``steps_per_arc`` RK4 steps per arc): the refinement's NLP with
+  ``steps_per_arc = refine_segments * refine_substeps``.
+
+Both are *local* and need a warm start (a neighbouring solution, a table entry, the previous
+decision of a controller); cold starts are IPOPT's job. The throwing angle is fixed or free.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from castopt.core.davide_sqp import (
+    SQP_CONVERGED,
+    SQP_ITERATION_LIMIT,
+    program_states,
+    sqp_solve,
+)
+from castopt.errors import ParameterError
+from castopt.models.davide import CONTROL_NAMES, STATE_NAMES, DavideGeometry
+from castopt.ocp import ControlArc, Solution, SolveStatus
+
+#: SQP statuses in the project's vocabulary.
+_STATUS = {SQP_CONVERGED: SolveStatus.SUCCESS, SQP_ITERATION_LIMIT: SolveStatus.ITERATION_LIMIT}
+
+
+@dataclass(frozen=True)
+class SQPSettings:
+    """Tolerances of the active-set SQP.
+
+    Parameters
+    ----------
+    max_iter
+        Newton iterations (each one reduced KKT solve).
+    ctol
+        End-state tolerance ``|x(tf) - x_goal|_inf`` [m, m/s].
+    gtol
+        Reduced-gradient (stationarity) tolerance on the free variables [s per unit].
+    mtol
+        Largest bound multiplier of the wrong sign accepted at the solution.
+    bound_tol
+        Variables of the warm start within this (times ``max(1, |bound|)``) of a bound start on
+        it: IPOPT's solutions sit about 1e-6 inside the bounds.
+    """
+
+    max_iter: int = 40
+    ctol: float = 1e-11
+    gtol: float = 1e-10
+    mtol: float = 1e-9
+    bound_tol: float = 1e-4
+
+
+@dataclass
+class Program:
+    """Arrays of one program (see :mod:`castopt.core.davide_sqp`)."""
+
+    dur_var: np.ndarray
+    dur_w: np.ndarray
+    u_var: np.ndarray
+    u_fix: np.ndarray
+    substeps: np.ndarray
+    alpha_var: int
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+class DavideSQP:
+    """Warm-started solves of the DAVIDE minimum-time problem.
+
+    Parameters
+    ----------
+    geom
+        The robot.
+    N, substeps
+        The grid (as :class:`~castopt.models.davide_ocp.SolverSettings`).
+    tf_bounds
+        Bounds of ``tf`` [s].
+    u_lower
+        Lower tension bound (0 for cables).
+    settings
+        SQP tolerances.
+    """
+
+    def __init__(self, geom: DavideGeometry, N: int = 40, substeps: int = 1,
+                 tf_bounds: tuple[float, float] = (1e-3, 10.0), u_lower: float = 0.0,
+                 settings: SQPSettings | None = None) -> None:
+        if not (isinstance(N, int) and N >= 1):
+            raise ParameterError("N", f"must be an integer >= 1, got {N!r}")
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise ParameterError("substeps", f"must be an integer >= 1, got {substeps!r}")
+        self.geom = geom
+        self.N = N
+        self.substeps = substeps
+        self.tf_bounds = (float(tf_bounds[0]), float(tf_bounds[1]))
+        self.u_lower = float(u_lower)
+        self.settings = settings or SQPSettings()
+
+    # ------------------------------------------------------------------ programs
+    def grid_program(self, free_alpha: bool) -> Program:
+        """The grid: ``z = (u_0, ..., u_{N-1}, tf[, alpha])``."""
+        N, umax = self.N, self.geom.u_max
+        n_u = 3 * N
+        lo = np.r_[np.full(n_u, self.u_lower), self.tf_bounds[0]]
+        hi = np.r_[np.full(n_u, umax), self.tf_bounds[1]]
+        alpha_var = -1
+        if free_alpha:
+            alpha_var = n_u + 1
+            lo, hi = np.r_[lo, -np.inf], np.r_[hi, np.inf]
+        return Program(np.full(N, n_u, dtype=np.int64), np.full(N, 1.0 / N),
+                       np.arange(n_u, dtype=np.int64).reshape(N, 3), np.zeros((N, 3)),
+                       np.full(N, self.substeps, dtype=np.int64), alpha_var, lo, hi)
+
+    def arc_program(self, levels: np.ndarray, steps_per_arc: int, free_alpha: bool) -> Program:
+        """Switching times: ``z = (d_1, ..., d_K[, alpha])`` with the tensions ``levels``."""
+        levels = np.asarray(levels, dtype=float).reshape(-1, 3)
+        K = len(levels)
+        lo, hi = np.zeros(K), np.full(K, self.tf_bounds[1])
+        alpha_var = -1
+        if free_alpha:
+            alpha_var = K
+            lo, hi = np.r_[lo, -np.inf], np.r_[hi, np.inf]
+        return Program(np.arange(K, dtype=np.int64), np.ones(K),
+                       np.full((K, 3), -1, dtype=np.int64), levels.copy(),
+                       np.full(K, int(steps_per_arc), dtype=np.int64), alpha_var, lo, hi)
+
+    def _run(self, prog: Program, z0: np.ndarray, alpha_fix: float, target: np.ndarray,
+             x0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, float,
+                                             float]:
+        geom, st = self.geom, self.settings
+        goal = np.r_[np.asarray(target, dtype=float), 0.0, 0.0, 0.0]
+        use_x0 = x0 is not None
+        xin = np.asarray(x0, dtype=float) if use_x0 else np.zeros(6)
+        t0 = time.perf_counter()
+        z, lam, ws, status, it, defect = sqp_solve(
+            np.asarray(z0, dtype=float), prog.lo, prog.hi, goal, prog.dur_var, prog.dur_w,
+            prog.u_var, prog.u_fix, prog.substeps, prog.alpha_var, float(alpha_fix), geom.b,
+            geom.r, geom.omega0, geom.m, geom.g, xin, use_x0, st.bound_tol, st.ctol, st.gtol,
+            st.mtol, st.max_iter)
+        return z, lam, ws, int(status), int(it), float(defect), time.perf_counter() - t0
+
+    def _states(self, prog: Program, z: np.ndarray, alpha: float,
+                x0: np.ndarray | None) -> np.ndarray:
+        geom = self.geom
+        use_x0 = x0 is not None
+        xin = np.asarray(x0, dtype=float) if use_x0 else np.zeros(6)
+        return program_states(z, prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix,
+                              prog.substeps, prog.alpha_var, float(alpha), geom.b, geom.r,
+                              geom.omega0, geom.m, geom.g, xin, use_x0)
+
+    # ------------------------------------------------------------------ solves
+    def solve_grid(self, target: np.ndarray, u: np.ndarray, tf: float, alpha0: float, *,
+                   free_alpha: bool = False, x0: np.ndarray | None = None) -> Solution:
+        """The grid optimum near ``(u, tf, alpha0)`` (``u``: ``(N, 3)`` tensions).
+
+        ``x0`` replaces the throw state (a measured state: the angle then only sets the
+        attachment points). The result's ``warm`` holds the SQP's variables, working set and
+        end-state multipliers.
+        """
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.N, 3):
+            raise ParameterError("u", f"expected shape ({self.N}, 3), got {u.shape}")
+        prog = self.grid_program(free_alpha)
+        z0 = np.r_[u.ravel(), float(tf)]
+        if free_alpha:
+            z0 = np.r_[z0, float(alpha0)]
+        z, lam, ws, status, it, defect, dt = self._run(prog, z0, alpha0, target, x0)
+        alpha = float(z[-1]) if free_alpha else float(alpha0)
+        tf_out = float(z[3 * self.N])
+        t = np.linspace(0.0, tf_out, self.N + 1)
+        x = self._states(prog, z, alpha, x0)
+        return self._solution(status, it, defect, dt, tf_out, t, x,
+                              z[:3 * self.N].reshape(self.N, 3).copy(), alpha, target,
+                              f"active_set_sqp(N={self.N}, rk4, M={self.substeps})",
+                              {"z": z, "lam": lam, "working_set": ws})
+
+    def solve_arcs(self, target: np.ndarray, levels: np.ndarray, durations: np.ndarray,
+                   alpha0: float, steps_per_arc: int, *, free_alpha: bool = False,
+                   x0: np.ndarray | None = None) -> Solution:
+        """Switching times of a bang-bang structure near ``durations`` (levels fixed).
+
+        Arcs the optimum shrinks to zero length stay in the result with zero duration.
+        """
+        levels = np.asarray(levels, dtype=float).reshape(-1, 3)
+        durations = np.asarray(durations, dtype=float).reshape(-1)
+        if len(durations) != len(levels):
+            raise ParameterError("durations", f"expected {len(levels)} arc durations, got "
+                                              f"{len(durations)}")
+        prog = self.arc_program(levels, steps_per_arc, free_alpha)
+        z0 = durations if not free_alpha else np.r_[durations, float(alpha0)]
+        z, lam, ws, status, it, defect, dt = self._run(prog, z0, alpha0, target, x0)
+        K = len(levels)
+        alpha = float(z[K]) if free_alpha else float(alpha0)
+        d = z[:K].copy()
+        t = np.concatenate([[0.0], np.cumsum(d)])
+        x = self._states(prog, z, alpha, x0)
+        arcs = tuple(ControlArc(tuple(float(v) for v in levels[a]), 0, float(t[a]),
+                                float(t[a + 1])) for a in range(K))
+        sol = self._solution(status, it, defect, dt, float(t[-1]), t, x, levels.copy(), alpha,
+                             target, f"active_set_sqp(switching times, {K} arcs, "
+                                     f"{steps_per_arc} RK4 steps per arc)",
+                             {"z": z, "lam": lam, "working_set": ws})
+        sol.arcs = arcs
+        return sol
+
+    def _solution(self, status: int, it: int, defect: float, dt: float, tf: float,
+                  t: np.ndarray, x: np.ndarray, u: np.ndarray, alpha: float,
+                  target: np.ndarray, method: str, warm: dict[str, np.ndarray]) -> Solution:
+        st = _STATUS.get(status, SolveStatus.NUMERICAL_ERROR)
+        names = {0: "converged", 1: "iteration limit", 2: "singular KKT system",
+                 3: "non-finite values"}
+        msg = "" if st.success else (f"active-set SQP: {names.get(status, status)} after {it} "
+                                     f"iterations (end-state defect {defect:.3g})")
+        n = len(t) - 1
+        return Solution(
+            problem="davide_3d", status=st, return_status=names.get(status, str(status)),
+            tf=tf, t=t, x=x, u=u, phase_of_interval=np.zeros(n, dtype=int),
+            phase_durations=np.array([tf]), statics={"alpha0": alpha},
+            parameters={"target": np.asarray(target, dtype=float)}, cost=tf, iterations=it,
+            wall_time=dt, max_violation=defect, state_names=STATE_NAMES,
+            control_names=CONTROL_NAMES, method=method, message=msg, warm=warm)
