@@ -5,12 +5,12 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: install demo test test-fast test-slow bench lint clean
+.PHONY: install demo test test-fast test-slow bench lint docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev,bench]'
+	$(PY) -m pip install --quiet -e '.[dev,bench,docs]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -30,8 +30,13 @@ test-slow: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
+## docs: install and build the documentation site into docs/_build/html (warnings are errors;
+## the notebooks are executed, cached by their code in docs/_build/.jupyter_cache)
+docs: $(STAMP)
+	$(PY) -m sphinx -W --keep-going -b html docs docs/_build/html
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check castopt tests bench
 
 clean:
-	rm -rf out .pytest_cache
+	rm -rf out .pytest_cache docs/_build docs/api/generated

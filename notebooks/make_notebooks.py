@@ -1,7 +1,12 @@
 """Write the notebooks of this folder from their cell sources (stored without outputs).
 
 Run ``python notebooks/make_notebooks.py`` after editing a notebook's cells here; the tests execute
-every ``notebooks/*.ipynb``.
+every ``notebooks/*.ipynb`` and ``make docs`` renders them executed.
+
+A cell that draws a figure ends with ``;`` (``fig7.make(quick=True);``): the inline backend shows
+every figure the cell made once, and a figure that is also the cell's value would be shown a second
+time. Cell ids are the cells' positions, so regenerating leaves an unchanged notebook
+byte-identical.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ notebook("01_one_cable.ipynb", [
              "print('switching times ', numeric.switching_times)\n"
              "print('crossings of 0  ', numeric.crossing_times)"),
     ("md", "Fig. 7: optimal trajectories in the phase plane with the switching curves."),
-    ("code", "from castopt.figures import fig7\n\nfig = fig7.make(quick=True)\nfig"),
+    ("code", "from castopt.figures import fig7\n\nfig7.make(quick=True);"),
 ])
 
 notebook("02_planar_steering.ipynb", [
@@ -68,8 +73,8 @@ notebook("02_planar_steering.ipynb", [
              "    keys = ('form', 'status', 'tf_s', 'miss_m', 'tension_N')\n"
              "    print({k: v for k, v in r.as_dict().items() if k in keys})\n"
              "assert general.success"),
-    ("code", "from castopt.figures import fig4, fig5\n\nfig4.make(quick=True)"),
-    ("code", "fig5.make(quick=True)"),
+    ("code", "from castopt.figures import fig4, fig5\n\nfig4.make(quick=True);"),
+    ("code", "fig5.make(quick=True);"),
 ])
 
 notebook("03_davide_3d.ipynb", [
@@ -94,7 +99,7 @@ notebook("03_davide_3d.ipynb", [
              "print('switching times per cable:', res.refined.switching_times())\n"
              "assert res.success and res.defect < 1e-8\n"
              "assert np.all(res.refined.u >= 0) and np.all(res.refined.u <= solver.geom.u_max)"),
-    ("code", "from castopt.figures import fig11\n\nfig11.make(quick=True)"),
+    ("code", "from castopt.figures import fig11\n\nfig11.make(quick=True);"),
 ])
 
 notebook("04_lookup_tables.ipynb", [
@@ -171,7 +176,7 @@ notebook("06_vision.ipynb", [
              "    errors.append(np.hypot(*(np.asarray(res.position) - p)))\n"
              "print(f'RMS error {1e3 * np.sqrt(np.mean(np.square(errors))):.3f} mm "
              "(paper: 4 mm)')"),
-    ("code", "from castopt.figures import fig14\n\nfig14.make(quick=True)"),
+    ("code", "from castopt.figures import fig14\n\nfig14.make(quick=True);"),
 ])
 
 
@@ -183,6 +188,8 @@ def main() -> None:
                                      "language": "python"}
         nb.cells = [nbformat.v4.new_markdown_cell(src) if kind == "md"
                     else nbformat.v4.new_code_cell(src) for kind, src in cells]
+        for k, cell in enumerate(nb.cells):
+            cell["id"] = f"cell{k:02d}"
         nbformat.write(nb, HERE / name)
 
 

@@ -16,7 +16,7 @@ lookup table plus a small variation": the table row interpolated at the query ho
 tension ``u0``, the nominal state ``xi0`` (relative to its departure point), the nominal terminal
 point ``pf0``, its sensitivities ``A = d pf / d xi`` (2 x 4), ``b = d pf / d u`` (their parts
 across the terminal velocity, see :func:`castopt.online.table.nominal_column`) and the terminal
-velocity ``vf``. The local problem
+velocity ``vf``. The local problem::
 
     min over (du, dt)  | pf0 + A dxi + b du + vf dt - p_t |^2,   0 <= u0 + du <= u_max
 

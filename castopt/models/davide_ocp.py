@@ -56,7 +56,7 @@ from castopt.params import Field, Schema
 if TYPE_CHECKING:  # pragma: no cover
     from castopt.problems import ProblemFile
 
-#: Angles closer than this (in |sin(beta - alpha0)| * distance, metres) to the in-plane ones are
+#: Angles closer than this (in ``|sin(beta - alpha0)| * distance``, metres) to the in-plane ones are
 #: treated as infeasible without solving.
 IN_PLANE_TOL = 1e-3
 #: Bounds of the throwing angle alpha0 as an NLP variable [rad]: two turns either way, room for a

@@ -164,7 +164,7 @@ class ConstantVelocityFilter:
         return self.update(result.timestamp, result.position)
 
     def predict(self, t: float) -> Prediction:
-        """Estimate at time ``t >= `` the last fix, without changing the filter.
+        """Estimate at a time ``t`` at or after the last fix, without changing the filter.
 
         Raises
         ------
