@@ -15,9 +15,94 @@ HERE = Path(__file__).resolve().parent
 NOTEBOOKS: dict[str, list[tuple[str, str]]] = {}
 
 
+#: Tag of the code cells that are a tutorial problem's whole user code (``"problem"`` cells):
+#: tests/test_tutorial.py counts their lines and finds each one verbatim in docs/tutorial.md.
+PROBLEM_TAG = "tutorial-problem"
+
+
 def notebook(name: str, cells: list[tuple[str, str]]) -> None:
-    """Register a notebook: ``cells`` are ``("md" | "code", source)`` pairs."""
+    """Register a notebook: ``cells`` are ``("md" | "code" | "problem", source)`` pairs
+    (``"problem"``: a code cell tagged :data:`PROBLEM_TAG`)."""
     NOTEBOOKS[name] = cells
+
+
+DOUBLE_INTEGRATOR = """\
+from castopt.ocp import Ocp, Solution
+
+ocp = Ocp("double_integrator")
+x = ocp.state("x", 1.0)                     # x(0) = 1 m
+v = ocp.state("v", 0.0)                     # v(0) = 0 m/s
+u = ocp.control("u", -1.0, 1.0)             # |u| <= 1 m/s^2
+ocp.der(x, v)                               # x' = v
+ocp.der(v, u)                               # v' = u
+ocp.at_end(x == 0, v == 0)                  # at rest at the origin at tf
+ocp.minimize_time()
+sol = ocp.solve(N=40, refine=True)          # multiple shooting, then exact switching times
+print(sol.status, sol.tf, sol.switching_times())
+fig = sol.plot(units={"x": "m", "v": "m/s", "u": "m/s^2"})
+fig.savefig("double_integrator.png")
+sol.save("double_integrator.h5", problem=ocp.problem())
+stored = Solution.load("double_integrator.h5", expect=ocp.problem())
+fig"""
+
+ZERMELO = """\
+import casadi as ca
+import numpy as np
+from castopt.ocp import MultipleShooting, OptimalControlProblem, Phase, refine_switching, solve
+
+def boat(x, u, p):      # 1 m/s through the water at heading u; the current p[0] * y flows along x
+    return ca.vertcat(ca.cos(u) + p[0] * x[1], ca.sin(u))
+
+zermelo = OptimalControlProblem(
+    name="zermelo", states=("x", "y"), controls=("heading",), phases=(Phase(boat),),
+    x_bounds=([-np.inf, -np.inf], [np.inf, np.inf]), u_bounds=([-np.pi], [np.pi]),
+    tf_bounds=(0.01, 20.0), initial_state=[0.0, 0.0], minimize_time=True,
+    parameters={"c": 1, "target": 2},                 # values given at solve time
+    terminal_constraint=lambda xf, p: xf - p[1:3],    # x(tf) = target
+    units={"x": "m", "y": "m", "heading": "rad", "c": "1/s", "target": "m"})
+zsol = solve(zermelo, MultipleShooting(N=50), parameters={"c": 1.0, "target": [2.0, 1.0]})
+print(zsol.status, zsol.tf)
+print(refine_switching(zermelo, zsol, raise_on_failure=False).message)  # not bang-bang
+fig = zsol.plot()
+zsol.save("zermelo.h5", problem=zermelo)
+fig"""
+
+notebook("00_your_own_problem.ipynb", [
+    ("md", "# Your own problem\n\n"
+           "Two optimal-control problems that are not part of castopt, each defined, solved, "
+           "refined (where bang-bang), plotted and stored in at most 20 lines "
+           "(`docs/tutorial.md` explains every call). The notebook writes its files into the "
+           "working directory.\n\n"
+           "## 1. Minimum-time double integrator (the builder `Ocp`)\n\n"
+           "`x'' = u`, `|u| <= 1`, from rest at `x = 1` to rest at `x = 0` as fast as possible. "
+           "Pontryagin: full braking then full acceleration, `tf = 2`, one switch at `t = 1`."),
+    ("problem", DOUBLE_INTEGRATOR),
+    ("md", "The refinement makes the switching time exact (the grid alone resolves it to "
+           "`tf / N`), and the stored file reads back the same solution:"),
+    ("code", "import numpy as np\n\n"
+             "assert sol.success and abs(sol.tf - 2.0) < 1e-8\n"
+             "assert len(sol.switching_times()['u']) == 1\n"
+             "assert abs(sol.switching_times()['u'][0] - 1.0) < 1e-8\n"
+             "assert stored.tf == sol.tf and stored.arcs == sol.arcs\n"
+             "assert np.array_equal(stored.x, sol.x) and stored.status == sol.status\n"
+             "print([ax.get_ylabel() for ax in fig.axes if ax.get_visible()])"),
+    ("md", "## 2. Zermelo's navigation problem (CasADi functions, parameters)\n\n"
+           "A boat at 1 m/s through the water crosses a current `c y` that flows along `x`; "
+           "it steers its heading `u` to reach the target in minimum time. The functions "
+           "take only the inputs they use (`boat(x, u, p)`: no static variables, so no empty "
+           "`s`), the current and the target are parameters given at solve time. The optimal "
+           "heading is smooth, so the bang-bang refinement declines (status `not_bang_bang`, "
+           "with its reason); instead it obeys Zermelo's navigation formula "
+           "`d tan(u) / dt = -c`."),
+    ("problem", ZERMELO),
+    ("code", "tm = 0.5 * (zsol.t[1:] + zsol.t[:-1])\n"
+             "slope = np.polyfit(tm, np.tan(zsol.u[:, 0]), 1)[0]\n"
+             "print('d tan(u)/dt =', slope, '(navigation formula: -c = -1)')\n"
+             "assert zsol.success and abs(slope + 1.0) < 1e-5\n"
+             "assert np.allclose(zsol.x[-1], [2.0, 1.0], atol=1e-8)\n"
+             "again = Solution.load('zermelo.h5', expect=zermelo)\n"
+             "assert again.tf == zsol.tf and again.units['heading'] == 'rad'"),
+])
 
 
 notebook("01_one_cable.ipynb", [
@@ -123,7 +208,10 @@ notebook("04_lookup_tables.ipynb", [
              "    LookupTable.load(path, expect=load_problem_file('one_cable', {'u_max': '2'}))\n"
              "except TableError as exc:\n"
              "    print('refused:', exc)"),
-    ("code", "davide = LookupTable.load('../lut/davide.h5', "
+    ("md", "The committed tables live in the package's `lut/` folder "
+           "(`castopt.lut.spec.SPEC_DIR`), wherever the notebook runs from:"),
+    ("code", "from castopt.lut.spec import SPEC_DIR\n\n"
+             "davide = LookupTable.load(SPEC_DIR / 'davide.h5', "
              "expect=load_problem_file('davide_3d'))\n"
              "q = davide.query((0.0, 1.5, 0.0))  # rotated onto the (distance, height) grid\n"
              "print(q.status, 'tf =', q['tf'], 'alpha0 =', q['alpha0'])"),
@@ -183,6 +271,9 @@ def main() -> None:
                                      "language": "python"}
         nb.cells = [nbformat.v4.new_markdown_cell(src) if kind == "md"
                     else nbformat.v4.new_code_cell(src) for kind, src in cells]
+        for cell, (kind, _) in zip(nb.cells, cells, strict=True):
+            if kind == "problem":
+                cell.metadata["tags"] = [PROBLEM_TAG]
         nbformat.write(nb, HERE / name)
 
 

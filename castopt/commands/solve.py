@@ -2,13 +2,25 @@
 
 Each problem has an adapter module ``castopt.commands.solve_<problem>`` exposing ``HELP``
 (one line), ``add_arguments(parser)`` and ``run(args) -> dict``; they are discovered here.
+
+Every problem takes ``--out DIR``: the folder is checked (created, writable) before anything is
+computed (:func:`out_dir`), and after the solve :func:`write_outputs` writes into it
+``<problem>.h5`` (the solution, :meth:`castopt.ocp.Solution.save`, with the problem file's
+digest), ``<problem>.json`` (the command's result, the solution summary and the command that
+made them) and ``<problem>.png`` (:meth:`castopt.ocp.Solution.plot`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
+import json
 import pkgutil
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
 
 import castopt.commands as commands_pkg
 
@@ -34,4 +46,62 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     for name, module in adapters().items():
         p = problems.add_parser(name, help=module.HELP, parents=[common])
         module.add_arguments(p)
+        p.add_argument("--out", default=None, metavar="DIR",
+                       help=f"write {name}.h5 (the solution), {name}.json (the result) and "
+                            f"{name}.png (its plot) into DIR")
         p.set_defaults(func=module.run)
+
+
+def out_dir(args: argparse.Namespace) -> Path | None:
+    """The checked ``--out`` folder (created if needed), None without ``--out``.
+
+    Called by every adapter before it computes anything, so that an unwritable folder is bad
+    input (exit 2) and not a failure after the work is done.
+    """
+    from castopt.commands._util import output_dir
+
+    return None if getattr(args, "out", None) is None else output_dir(args.out)
+
+
+def write_outputs(folder: Path, name: str, result: dict[str, Any], solution: Any,
+                  units: dict[str, str], digest: str, args: argparse.Namespace) -> dict[str, str]:
+    """Write the solution, its JSON and its plot into ``folder``; the paths written.
+
+    Parameters
+    ----------
+    folder
+        The folder from :func:`out_dir`.
+    name
+        Stem of the files (the problem's command name).
+    result
+        The command's result (what ``--json`` prints).
+    solution
+        The :class:`~castopt.ocp.Solution` to store and plot (None: only the JSON is written,
+        and it says so).
+    units
+        Units of the solution's states, controls and statics (for the plot and the file).
+    digest
+        The problem file's digest, stored in the solution file.
+    args
+        The parsed arguments (for the regenerating command).
+    """
+    from castopt.cli import _to_jsonable
+
+    words = getattr(args, "invocation", None) or sys.argv[1:]
+    written: dict[str, str] = {}
+    doc: dict[str, Any] = {"command": " ".join(shlex.quote(w) for w in ["castopt", *words]),
+                           "problem_digest": digest, "result": result}
+    if solution is not None:
+        solution = dataclasses.replace(solution, units={**solution.units, **units})
+        written["solution"] = str(solution.save(folder / f"{name}.h5", digest=digest))
+        fig = solution.plot()
+        fig.savefig(folder / f"{name}.png", dpi=120)
+        written["plot"] = str(folder / f"{name}.png")
+        doc["solution"] = solution.summary()
+    else:
+        doc["solution"] = None
+    written["json"] = str(folder / f"{name}.json")
+    doc["written"] = written
+    Path(written["json"]).write_text(json.dumps(_to_jsonable(doc), indent=2, allow_nan=False)
+                                     + "\n")
+    return written

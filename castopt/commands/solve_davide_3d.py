@@ -10,6 +10,10 @@ from castopt.params import parse_overrides
 
 HELP = "DAVIDE 3D minimum time: tf, throwing angle, switching structure, status"
 
+#: Units of the solution's states, controls and throwing angle (plot axes, solution file).
+UNITS = {"x": "m", "y": "m", "z": "m", "vx": "m/s", "vy": "m/s", "vz": "m/s",
+         "u1": "N", "u2": "N", "u3": "N", "alpha0": "rad", "target": "m", "t": "s"}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``solve davide_3d``."""
@@ -32,7 +36,10 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     # the file's range of a target, and the NLP's range of the throwing angle, named by option
     check_option("--target", args.target, SCHEMA.sections["targets"]["default"])
     check_range("--throw-angle", args.throw_angle, -ALPHA0_BOUND, ALPHA0_BOUND, unit="rad")
+    from castopt.commands.solve import out_dir, write_outputs
+
     pf = load_problem(args.problem, parse_overrides(args.set), "davide_3d")
+    folder = out_dir(args)  # before anything is computed
     target = np.asarray(args.target if args.target is not None
                         else pf.values["targets"]["default"], dtype=float)
     solver = DavideMinTime.from_file(pf)
@@ -52,6 +59,10 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
                         "tf": [None if not np.isfinite(t) else float(t) for t in res.sweep.tf],
                         "status": [s.value for s in res.sweep.status]}
         out["local_solves"] = res.candidates
+    if folder is not None:  # the refined solution, else the grid one (None if neither ran)
+        best = res.refined if res.refined is not None else res.grid
+        out["written"] = write_outputs(folder, "davide_3d", dict(out), best, UNITS,
+                                       pf.digest(), args)
     if res.success:
         return out, 0
     # DavideMinTime's messages say which stage failed and why; a bare one gets the status's cause

@@ -6,9 +6,13 @@ import argparse
 from typing import Any
 
 from castopt.commands._util import check_option, failure_reason, load_problem
+from castopt.errors import ParameterError
 from castopt.params import parse_overrides
 
 HELP = "1-cable minimum-time problem (Problem 2): tf, arcs, switching times, status"
+
+#: Units of the solution's states and control (the plot's axes, the solution file).
+UNITS = {"x": "m", "v": "m/s", "u": "N", "t": "s"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +31,13 @@ def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int,
 
     for option in ("x0", "v0", "xt"):  # the file's ranges, named by the option
         check_option(f"--{option}", getattr(args, option), SCHEMA.sections["defaults"][option])
+    from castopt.commands.solve import out_dir, write_outputs
+
+    if args.out is not None and args.method == "analytic":
+        raise ParameterError("--out", "stores the numerical solution (trajectories, arcs); "
+                                      "use it with --method numeric")
     pf = load_problem(args.problem, parse_overrides(args.set), "one_cable")
+    folder = out_dir(args)  # before anything is computed
     d = pf.values["defaults"]
     x0 = d["x0"] if args.x0 is None else args.x0
     v0 = d["v0"] if args.v0 is None else args.v0
@@ -42,6 +52,9 @@ def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int,
         exact = model.analytic(x0, v0, xt).tf  # closed form: a sound check before solving
         if exact > model.tf_max:
             out.update(status="unreachable", tf=exact)
+            if folder is not None:  # nothing solved: the JSON says so, no solution file
+                out["written"] = write_outputs(folder, "one_cable", dict(out), None, UNITS,
+                                               pf.digest(), args)
             return out, 1, failure_reason(
                 "unreachable", f"for x0={x0}, v0={v0}, xt={xt}",
                 f"the minimum time (Pontryagin, closed form) is {exact:.6g} s, beyond "
@@ -58,6 +71,9 @@ def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int,
                    for a in sol.arcs]
     out["switching_times"] = list(sol.switching_times)
     out["crossing_times"] = list(sol.crossing_times)
+    if folder is not None:
+        out["written"] = write_outputs(folder, "one_cable", dict(out), sol.refined, UNITS,
+                                       pf.digest(), args)
     if out["status"] != "success":
         # numeric() returns a non-success only when its best refined solution uses the most
         # crossings the search may try (a faster one with more crossings may exist)

@@ -15,6 +15,10 @@ from castopt.params import parse_overrides
 
 HELP = "planar steering (Problem 10): tension profile, tf and miss for a target"
 
+#: Units of the solution's states and tension (control, or static of the constant form).
+UNITS = {"x": "m", "y": "m", "xd": "m/s", "yd": "m/s", "u": "N", "x0": "m, m, m/s, m/s",
+         "H": "m", "target": "m", "t": "s"}
+
 
 def _target(text: str) -> tuple[float, float | None]:
     parts = [p for p in text.replace(" ", "").split(",") if p]
@@ -46,7 +50,10 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
         defaults = SCHEMA.sections["defaults"]
         check_option("--target", args.target[0], defaults["target_x"])
         check_option("--target", args.target[1], defaults["target_y"])
+    from castopt.commands.solve import out_dir, write_outputs
+
     pf = load_problem(args.problem, parse_overrides(args.set), "planar_steering")
+    folder = out_dir(args)  # before anything is computed
     d = pf.values["defaults"]
     tx, ty = (d["target_x"], d["target_y"]) if args.target is None else args.target
     if ty is None:
@@ -56,6 +63,9 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     out: dict[str, Any] = {"problem": pf.name, "u_max_N": steering.u_max,
                            "throw_state": steering.xi0.tolist(),
                            "departure_point_H": steering.H.tolist(), **result.as_dict()}
+    if folder is not None:
+        out["written"] = write_outputs(folder, "planar_steering", dict(out), result.solution,
+                                       UNITS, pf.digest(), args)
     if not result.success:
         # a failed NLP only relays IPOPT's outcome; unreachable / infeasible explain themselves
         return out, 1, failure_reason(result.status, f"for target ({tx}, {ty}) m",

@@ -378,5 +378,6 @@ class ShootingNLP:
             state_names=pr.states,
             control_names=pr.controls,
             method=self.method.describe(),
+            units=dict(pr.units),
             warm={"w": raw.w, "lam_x": raw.lam_x, "lam_g": raw.lam_g},
         )

@@ -134,6 +134,10 @@ class OptimalControlProblem:
     tf_guess
         Default initial guess of ``tf`` (when a solve's guess has none); default 1 clipped to
         the tf bounds.
+    units
+        Optional ``{name: unit}`` of states, controls, static variables, parameters and the
+        time ``t`` (default ``s``), e.g. ``{"x": "m", "v": "m/s"}``: the axis labels of
+        :meth:`~castopt.ocp.solution.Solution.plot` and stored with a saved solution.
     """
 
     name: str
@@ -151,6 +155,7 @@ class OptimalControlProblem:
     running_cost: ca.Function | None = None
     minimize_time: bool = False
     tf_guess: float | None = None
+    units: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         nx, nu = len(self.states), len(self.controls)
@@ -169,6 +174,7 @@ class OptimalControlProblem:
             raise ParameterError("tf_guess", f"must lie in [{tf_min}, {tf_max}], "
                                              f"got {self.tf_guess}")
         self._check_functions()
+        self._check_units()
         if not self.phases:
             raise ParameterError("phases", "at least one phase is needed")
         if not self.minimize_time and self.terminal_cost is None and self.running_cost is None \
@@ -183,6 +189,23 @@ class OptimalControlProblem:
             if s.guess is not None and not (s.lower <= s.guess <= s.upper):
                 raise ParameterError(f"statics.{s.name}", f"guess {s.guess} outside "
                                                           f"[{s.lower}, {s.upper}]")
+
+    def _check_units(self) -> None:
+        """Units name a state, control, static variable, parameter or ``t``; they are strings."""
+        known = (*self.states, *self.controls, *(s.name for s in self.statics),
+                 *self.parameters, "t")
+        if not isinstance(self.units, dict):
+            raise ParameterError("units", f"expected a dict {{name: unit}}, got "
+                                          f"{type(self.units).__name__}")
+        for name, unit in self.units.items():
+            if name not in known:
+                raise ParameterError(f"units.{name}", f"not a state, control, static variable, "
+                                                      f"parameter or t of {self.name}; expected "
+                                                      f"one of {list(known)}")
+            if not isinstance(unit, str):
+                raise ParameterError(f"units.{name}", f"expected a string such as 'm/s', got "
+                                                      f"{unit!r}")
+        object.__setattr__(self, "units", dict(self.units))
 
     def _check_functions(self) -> None:
         """Check every function's signature and output size; store full-signature versions."""

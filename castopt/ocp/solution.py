@@ -1,13 +1,24 @@
-"""The result of a solve: trajectories, final time, statics, status and solver statistics."""
+"""The result of a solve: trajectories, final time, statics, status and solver statistics.
+
+A :class:`Solution` plots itself (:meth:`Solution.plot`, states and controls over time with the
+switching times and the problem's units) and is stored in an HDF5 file with the digest of its
+problem (:meth:`Solution.save`, :meth:`Solution.load`; the format in :mod:`castopt.ocp.io`).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from castopt.ocp.status import SolveStatus
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+    from castopt.ocp.problem import OptimalControlProblem
 
 
 @dataclass(frozen=True)
@@ -65,6 +76,8 @@ class Solution:
         Control arcs (only after bang-bang refinement).
     message
         Extra information (e.g. why a structure is not bang-bang).
+    units
+        ``{name: unit}`` of states, controls, statics and ``t`` (from the problem's ``units``).
     """
 
     problem: str
@@ -87,6 +100,7 @@ class Solution:
     method: str = ""
     arcs: tuple[ControlArc, ...] = ()
     message: str = ""
+    units: dict[str, str] = field(default_factory=dict)
     warm: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
@@ -198,3 +212,84 @@ class Solution:
             control_names=control_names,
             arcs=arcs,
         )
+
+    # ----------------------------------------------------------------- plot and files
+    def plot(self, units: dict[str, str] | None = None, *, title: str | None = None,
+             figsize: tuple[float, float] | None = None) -> Figure:
+        """States and controls over time, switching times marked, axes labelled with units.
+
+        Parameters
+        ----------
+        units
+            ``{name: unit}`` added to (and overriding) :attr:`units`; ``t`` defaults to ``s``.
+        title, figsize
+            Figure title (default: problem, status and tf) and size in inches.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            A figure not registered with pyplot (save it with ``fig.savefig(path)``; in a
+            notebook it is drawn once, as the value of a cell).
+        """
+        from castopt.ocp.plot import plot_solution
+
+        return plot_solution(self, {**self.units, **(units or {})}, title=title,
+                             figsize=figsize)
+
+    def save(self, path: str | Path, problem: OptimalControlProblem | None = None, *,
+             digest: str | None = None) -> Path:
+        """Write the solution to the HDF5 file ``path`` (replaced atomically).
+
+        Everything but :attr:`warm` (solver multipliers) is stored, exactly.
+
+        Parameters
+        ----------
+        path
+            The file to write (its folder must exist).
+        problem
+            The solved problem: its :func:`~castopt.ocp.io.problem_digest` is stored, checked by
+            ``load(path, expect=problem)``, and its units complete :attr:`units`.
+        digest
+            A digest to store instead (e.g. the digest of a problem file).
+
+        Returns
+        -------
+        Path
+            ``path``.
+        """
+        from castopt.ocp.io import problem_digest, write_solution
+
+        units = dict(self.units)
+        if problem is not None:
+            units = {**problem.units, **units}
+            if digest is None:
+                digest = problem_digest(problem)
+        return write_solution(path, self, digest=digest or "", units=units)
+
+    @classmethod
+    def load(cls, path: str | Path,
+             expect: OptimalControlProblem | str | None = None) -> Solution:
+        """Read a solution written by :meth:`save`.
+
+        Parameters
+        ----------
+        path
+            The file.
+        expect
+            A problem (or a digest): the file must have been saved with the same problem
+            digest.
+
+        Raises
+        ------
+        ParameterError
+            The file is missing, not HDF5, not a castopt solution, damaged, of a newer format
+            or of another problem; the message names the file and the field.
+        """
+        from castopt.ocp.io import read_solution
+
+        data = read_solution(path, expect)
+        arcs = tuple(ControlArc(tuple(float(v) for v in lv), int(ph), float(tt[0]), float(tt[1]))
+                     for lv, ph, tt in zip(data.pop("arc_levels"), data.pop("arc_phase"),
+                                           data.pop("arc_times"), strict=True))
+        data.pop("digest")
+        return cls(**data, arcs=arcs)
