@@ -3,10 +3,13 @@
 >>> from castopt.ocp import MultipleShooting, solve
 >>> sol = solve(problem, MultipleShooting(N=40), parameters={"x0": [...], "target": [...]})
 
-or, written as in the maths, with the builder :class:`Ocp` (see docs/ocp.md).
+or, written as in the maths, with the builder :class:`Ocp` (see docs/ocp.md, and
+docs/tutorial.md for problems of one's own). A solution plots itself (``sol.plot()``) and is
+stored with the digest of its problem (``sol.save(path, problem)``, ``Solution.load(path)``).
 """
 
 from castopt.ocp.builder import Ocp, OcpSolution
+from castopt.ocp.io import problem_digest
 from castopt.ocp.multiple_shooting import MultipleShooting, ShootingNLP
 from castopt.ocp.nlp import IpoptOptions
 from castopt.ocp.problem import OptimalControlProblem, Phase, StaticVariable
@@ -48,6 +51,7 @@ __all__ = [
     "StaticVariable",
     "SwitchingTimeRefinement",
     "detect_structure",
+    "problem_digest",
     "refine_switching",
     "solve",
 ]

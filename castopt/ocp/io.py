@@ -262,8 +262,9 @@ def read_solution(path: str | Path,
     try:
         h = h5py.File(path, "r")
     except OSError as exc:
-        raise ParameterError(str(path), f"not a readable HDF5 file, so not a castopt solution "
-                             f"file ({' '.join(str(exc).split())})") from None
+        raise ParameterError(str(path), f"not a readable HDF5 file (damaged, truncated or of "
+                             f"another kind), so not a castopt solution file "
+                             f"({' '.join(str(exc).split())})") from None
     with h:
         r = _Reader(path, h)
         fmt = r.attr("format") if "format" in h.attrs else None
@@ -325,5 +326,5 @@ def read_solution(path: str | Path,
         if got != want:
             raise r.fail("digest", f"{got[:16]}... (problem {out['problem']!r}) is not the "
                                    f"expected {want[:16]}...{of}: the file holds a solution of "
-                                   f"another problem (or of other parameters)")
+                                   f"another problem (or of another version of it)")
     return out
