@@ -93,8 +93,8 @@ def test_many_panels_are_laid_out_in_columns_and_phases_marked():
     n = 5
     t = np.linspace(0.0, 1.0, n)
     sol = Solution(
-        problem="multi", status=SolveStatus.SUCCESS, return_status="", tf=1.0, t=t, x=np.zeros((n, 6)),
-        u=np.zeros((n - 1, 3)), phase_of_interval=np.array([0, 0, 1, 1]),
+        problem="multi", status=SolveStatus.SUCCESS, return_status="", tf=1.0, t=t,
+        x=np.zeros((n, 6)), u=np.zeros((n - 1, 3)), phase_of_interval=np.array([0, 0, 1, 1]),
         phase_durations=np.array([0.5, 0.5]), statics={"alpha0": 2.5}, parameters={},
         cost=1.0, iterations=0, wall_time=0.0, max_violation=0.0,
         state_names=tuple("abcdef"), control_names=("u1", "u2", "u3"),
