@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from castopt.commands._util import check_option, check_range, failure_reason, load_problem
+from castopt.commands.solve import out_dir, write_outputs
 from castopt.params import parse_overrides
 
 HELP = "DAVIDE 3D minimum time: tf, throwing angle, switching structure, status"
@@ -36,8 +37,6 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     # the file's range of a target, and the NLP's range of the throwing angle, named by option
     check_option("--target", args.target, SCHEMA.sections["targets"]["default"])
     check_range("--throw-angle", args.throw_angle, -ALPHA0_BOUND, ALPHA0_BOUND, unit="rad")
-    from castopt.commands.solve import out_dir, write_outputs
-
     pf = load_problem(args.problem, parse_overrides(args.set), "davide_3d")
     folder = out_dir(args)  # before anything is computed
     target = np.asarray(args.target if args.target is not None

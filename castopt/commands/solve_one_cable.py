@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from castopt.commands._util import check_option, failure_reason, load_problem
+from castopt.commands.solve import out_dir, write_outputs
 from castopt.errors import ParameterError
 from castopt.params import parse_overrides
 
@@ -31,8 +32,6 @@ def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int,
 
     for option in ("x0", "v0", "xt"):  # the file's ranges, named by the option
         check_option(f"--{option}", getattr(args, option), SCHEMA.sections["defaults"][option])
-    from castopt.commands.solve import out_dir, write_outputs
-
     if args.out is not None and args.method == "analytic":
         raise ParameterError("--out", "stores the numerical solution (trajectories, arcs); "
                                       "use it with --method numeric")

@@ -11,6 +11,7 @@ import argparse
 from typing import Any
 
 from castopt.commands._util import check_option, failure_reason, load_problem
+from castopt.commands.solve import out_dir, write_outputs
 from castopt.params import parse_overrides
 
 HELP = "planar steering (Problem 10): tension profile, tf and miss for a target"
@@ -50,8 +51,6 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
         defaults = SCHEMA.sections["defaults"]
         check_option("--target", args.target[0], defaults["target_x"])
         check_option("--target", args.target[1], defaults["target_y"])
-    from castopt.commands.solve import out_dir, write_outputs
-
     pf = load_problem(args.problem, parse_overrides(args.set), "planar_steering")
     folder = out_dir(args)  # before anything is computed
     d = pf.values["defaults"]
