@@ -337,6 +337,21 @@ def render_chessboard(camera: CameraModel, board: Chessboard, origin: Sequence[f
     if not (math.isfinite(x0) and math.isfinite(y0)):
         raise ParameterError("origin", f"expected a finite (x, y) in metres, got {origin!r}")
     X, Y, size = camera.pixel_world_maps()
+    return shade_chessboard(X, Y, size, board, (x0, y0), noise_sigma, seed)
+
+
+def shade_chessboard(X: np.ndarray, Y: np.ndarray, size: np.ndarray, board: Chessboard,
+                     origin: Sequence[float], noise_sigma: float = 2.0,
+                     seed: int | None = 0) -> np.ndarray:
+    """The chessboard frame from the plane point seen at each pixel centre.
+
+    ``X, Y`` are the board-plane coordinates (metres, the board's axes) seen at each pixel and
+    ``size`` the side of the pixel's footprint there (``(height, width)`` arrays, as
+    :meth:`~castopt.vision.camera.CameraModel.pixel_world_maps` returns them); a pixel whose ray
+    misses the plane should see a point far outside the board.  Shading as in
+    :func:`render_chessboard` (which calls this), BGR ``uint8`` out.
+    """
+    x0, y0 = (float(v) for v in origin)
     u, v, pixel = (X - x0) / board.square, (Y - y0) / board.square, size / board.square
     # parity of the nearest square (outside the board: of the outer square, so that the board's
     # outline is one edge, drawn by on_board, and not a grid line as well)
