@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -135,3 +137,14 @@ def test_bad_cameras_name_the_field() -> None:
         StereoCamera(target, rig=IDEAL).measure(math.inf)
     with pytest.raises(ParameterError, match="^target"):
         StereoCamera(START, rig=IDEAL)
+
+
+def test_the_docs_example_runs() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "stereo.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    scope: dict = {}
+    exec(compile(code, "docs/stereo.md", "exec"), scope)  # noqa: S102 - the project's own docs
+    m, target = scope["m"], scope["target"]
+    assert m.ok and np.linalg.norm(m.as_array() - target.position(m.stamp)) < 0.02
+    assert scope["states"].shape == (501, 6)
+    np.testing.assert_array_equal(scope["x"], scope["x1"])  # in place = checked step

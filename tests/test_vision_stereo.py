@@ -31,6 +31,7 @@ from castopt.vision.stereo import (
     board_corners,
     default_boards,
     default_cameras,
+    default_rig,
 )
 
 CAMERAS = default_cameras()
@@ -42,8 +43,8 @@ GREY = (90.0, 90.0, 90.0)
 
 @pytest.fixture(scope="module")
 def rig() -> StereoRig:
-    """The default rig calibrated from rendered images (8 intrinsics views: ~4 s)."""
-    return StereoRig.calibrate(CAMERAS, n_views=8, seed=3)
+    """The default rig calibrated from rendered images (~5 s, once per process)."""
+    return default_rig()
 
 
 def _points_at_2_to_3_m(n: int, seed: int, margin_px: float = 25.0) -> np.ndarray:

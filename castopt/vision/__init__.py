@@ -35,6 +35,11 @@ contours, sub-pixel centroids), :mod:`~castopt.vision.calibrate` (marker matchin
 :mod:`~castopt.vision.track` (per-frame tracker, statuses),
 :mod:`~castopt.vision.intrinsics` (``cv2.calibrateCamera`` on chessboard images),
 :mod:`~castopt.vision.constant_velocity` (filter), :mod:`~castopt.vision.sources`.
+
+In 3D (the DAVIDE loop, docs/stereo.md): :mod:`~castopt.vision.stereo` (``StereoRig``: two
+calibrated cameras, detection, ``cv2.triangulatePoints``), :mod:`~castopt.vision.pose`
+(``PosedCamera``: a camera at any pose), :mod:`~castopt.vision.render3d` (spheres and
+chessboards in 3D).
 """
 
 from castopt.vision.calibrate import Calibration, CalibrationError, calibrate, fit_homography
@@ -65,6 +70,14 @@ from castopt.vision.sources import (
     VideoFileSource,
     write_video,
 )
+from castopt.vision.stereo import (
+    StereoConfig,
+    StereoMeasurement,
+    StereoRig,
+    StereoStatus,
+    default_cameras,
+    default_rig,
+)
 from castopt.vision.track import (
     CalibrationCheck,
     Tracker,
@@ -77,8 +90,9 @@ __all__ = [
     "BLUE_TARGET", "DEFAULT_MARKERS", "RED_MARKER", "WORKSPACE", "Blob", "Box", "Calibration",
     "CalibrationCheck", "CalibrationError", "CameraModel", "CameraSource", "Chessboard",
     "ColourRange", "ConstantVelocityFilter", "Disc", "FrameSource", "IntrinsicsEstimate",
-    "Prediction", "Renderer", "SceneOptions", "SyntheticSource", "TrackResult", "TrackStatus",
-    "Tracker", "TrackerConfig", "VideoFileSource", "calibrate", "detect_blobs",
+    "Prediction", "Renderer", "SceneOptions", "StereoConfig", "StereoMeasurement", "StereoRig",
+    "StereoStatus", "SyntheticSource", "TrackResult", "TrackStatus", "Tracker", "TrackerConfig",
+    "VideoFileSource", "calibrate", "default_cameras", "default_rig", "detect_blobs",
     "estimate_intrinsics", "find_chessboard", "fit_homography", "random_targets",
     "render_chessboard", "synthetic_intrinsics", "write_video",
 ]

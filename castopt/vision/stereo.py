@@ -414,7 +414,7 @@ def _stamp(stamp: float) -> float:
     return float(stamp)
 
 
-@dataclass(eq=False)
+@dataclass(frozen=True, eq=False)
 class StereoRig:
     """Two cameras: the true ones (rendering) and their calibrated estimates (measurement).
 
@@ -441,7 +441,7 @@ class StereoRig:
             cams = tuple(getattr(self, name))
             if len(cams) != 2 or not all(isinstance(c, PosedCamera) for c in cams):
                 raise ParameterError(f"rig.{name}", "expected two PosedCamera")
-            setattr(self, name, cams)
+            object.__setattr__(self, name, cams)
         for a, b in zip(self.truth, self.calibrated, strict=True):
             if (a.model.width, a.model.height) != (b.model.width, b.model.height):
                 raise ParameterError("rig.calibrated", f"{b.name}: image size differs from the "
