@@ -516,14 +516,6 @@ class StereoRig:
         with np.errstate(divide="ignore", invalid="ignore"):
             return (h[:3] / h[3]).T
 
-    def _ball_centres(self, points: np.ndarray, cameras: Sequence[PosedCamera]) -> list:
-        """Ideal pixels of the ball's image centre in each camera (the projection of the
-        centre without the sphere correction)."""
-        r = self.config.ball_radius
-        if self.config.correct_sphere:
-            return [sphere_image_centre(c, points, r) for c in cameras]
-        return [c.ideal_project(points) for c in cameras]
-
     def estimate(self, ideal_a: np.ndarray, ideal_b: np.ndarray) -> tuple[np.ndarray, float]:
         """Ball centre from the ideal-pixel centroids of its two images, and the largest
         reprojection error (px) of the estimate.
