@@ -483,24 +483,19 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
                 if sv[a] > 1e-11 * max(sv[0], 1e-300):
                     rank += 1
         if rank < 6:
-            # too few free variables (or a degenerate set): release the bound whose multiplier
-            # estimate (least squares over every variable) is of the wrong sign or smallest
-            Gall = J @ J.T
-            rhs6 = -(J @ gf)
-            sol6, ok6 = _solve_kkt(Gall, rhs6)
-            if not ok6:
-                status = SQP_SINGULAR
-                break
-            rg = gf + J.T @ sol6
-            best, best_j = math.inf, -1
+            # the working set leaves too few free variables to move the end state in every
+            # direction: release the bound variable whose inward move reduces |c|^2 fastest
+            # (the steepest-descent direction of the end-state error points inwards for it)
+            gc = J.T @ c
+            best, best_j = 0.0, -1
             for j in range(n):
                 if ws[j] == AT_LOWER:
-                    score = rg[j]
+                    score = -gc[j]
                 elif ws[j] == AT_UPPER:
-                    score = -rg[j]
+                    score = gc[j]
                 else:
                     continue
-                if score < best:
+                if score > best:
                     best, best_j = score, j
             if best_j < 0:
                 status = SQP_SINGULAR

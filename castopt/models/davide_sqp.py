@@ -19,6 +19,7 @@ decision of a controller); cold starts are IPOPT's job. The throwing angle is fi
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -55,6 +56,9 @@ class SQPSettings:
     bound_tol
         Variables of the warm start within this (times ``max(1, |bound|)``) of a bound start on
         it: IPOPT's solutions sit about 1e-6 inside the bounds.
+    stage_step, stage_ctol
+        A start whose end state is farther than ``stage_step`` [m, m/s] from the goal reaches
+        it in stages of at most that size, each solved to ``stage_ctol``.
     """
 
     max_iter: int = 40
@@ -62,6 +66,8 @@ class SQPSettings:
     gtol: float = 1e-10
     mtol: float = 1e-9
     bound_tol: float = 1e-4
+    stage_step: float = 0.02
+    stage_ctol: float = 1e-6
 
 
 @dataclass
@@ -140,17 +146,35 @@ class DavideSQP:
     def _run(self, prog: Program, z0: np.ndarray, alpha_fix: float, target: np.ndarray,
              x0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, float,
                                              float]:
+        """Solve from ``z0``; a start far from the goal moves the goal there in stages.
+
+        The end state the start reaches is a goal it solves exactly; the goal then moves to
+        the target in ``ceil(distance / stage_step)`` stages, each solved from the previous
+        one's solution to ``stage_ctol`` (the last one to ``ctol``), so that every stage changes
+        the working set by a few bounds only.
+        """
         geom, st = self.geom, self.settings
         goal = np.r_[np.asarray(target, dtype=float), 0.0, 0.0, 0.0]
         use_x0 = x0 is not None
         xin = np.asarray(x0, dtype=float) if use_x0 else np.zeros(6)
+        z = np.clip(np.asarray(z0, dtype=float), prog.lo, prog.hi)
         t0 = time.perf_counter()
-        z, lam, ws, status, it, defect = sqp_solve(
-            np.asarray(z0, dtype=float), prog.lo, prog.hi, goal, prog.dur_var, prog.dur_w,
-            prog.u_var, prog.u_fix, prog.substeps, prog.alpha_var, float(alpha_fix), geom.b,
-            geom.r, geom.omega0, geom.m, geom.g, xin, use_x0, st.bound_tol, st.ctol, st.gtol,
-            st.mtol, st.max_iter)
-        return z, lam, ws, int(status), int(it), float(defect), time.perf_counter() - t0
+        start = self._states(prog, z, alpha_fix, x0)[-1]
+        gap = float(np.max(np.abs(start - goal)))
+        stages = max(1, math.ceil(gap / st.stage_step)) if math.isfinite(gap) else 1
+        total = 0
+        for k in range(1, stages + 1):
+            last = k == stages
+            gk = goal if last else start + (k / stages) * (goal - start)
+            z, lam, ws, status, it, defect = sqp_solve(
+                z, prog.lo, prog.hi, gk, prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix,
+                prog.substeps, prog.alpha_var, float(alpha_fix), geom.b, geom.r, geom.omega0,
+                geom.m, geom.g, xin, use_x0, st.bound_tol, st.ctol if last else st.stage_ctol,
+                st.gtol if last else st.stage_ctol, st.mtol, st.max_iter)
+            total += int(it)
+            if not last and status != SQP_CONVERGED and not defect <= st.stage_ctol:
+                break
+        return z, lam, ws, int(status), total, float(defect), time.perf_counter() - t0
 
     def _states(self, prog: Program, z: np.ndarray, alpha: float,
                 x0: np.ndarray | None) -> np.ndarray:
