@@ -1,5 +1,6 @@
 """Fig. 10: optimal tf at the optimal throwing angle over a grid of targets, and the radial-symmetry
-check (same distance, several bearings: spread of the optimal tf).
+check (same distance, several bearings, each optimum found by its own global search: spread of
+the optimal tf). The quick version reads the lookup table instead (:func:`from_table`).
 
 The grid is swept row by row, each target warm-started from its neighbour with alpha0 free
 (:meth:`DavideMinTime.continue_from`); targets in a disc around the axis (inside the platform) are
@@ -15,6 +16,13 @@ import numpy as np
 
 from castopt.models.davide_ocp import DavideMinTime, DavideResult
 from castopt.problems import load_problem_file
+
+
+def _colours(n: int) -> list:
+    """``n`` colours of a sequential colour map (one per stored height)."""
+    import matplotlib.pyplot as plt
+
+    return [plt.get_cmap("plasma")(0.1 + 0.8 * k / max(1, n - 1)) for k in range(n)]
 
 
 def _heat_map(xs: np.ndarray, tf: np.ndarray, title: str):
@@ -58,13 +66,17 @@ TABLE = Path(__file__).resolve().parents[2] / "lut" / "davide.h5"
 
 
 def from_table(pf, path: Path = TABLE):
-    """Quick preview: the heat map interpolated from the DAVIDE lookup table.
+    """Quick preview: the heat map interpolated from the DAVIDE lookup table, and its entries.
 
     The table (``castopt lut build davide --out lut/davide.h5``) stores the optimum at the optimal
-    throwing angle over distance x height; a query is rotated onto it. It is loaded with the
-    digest check against the problem file, so a stale table is refused, not drawn.
+    throwing angle over distance x height at bearing 0; a query is rotated onto it, so the heat
+    map is radially symmetric by construction (the symmetry itself is checked by solving, in
+    ``castopt reproduce`` and the full figure). The right panel draws the stored entries, tf
+    against distance, one line per stored height. The table is loaded with the digest check
+    against the problem file, so a stale table is refused, not drawn.
     """
 
+    from castopt.errors import TableError
     from castopt.lut.table import LookupTable
 
     table = LookupTable.load(path, expect=pf)
@@ -76,30 +88,43 @@ def from_table(pf, path: Path = TABLE):
             entry = table.query((x, y, z))
             if entry.ok:
                 tf[i, j] = float(entry["tf"])
-    d = np.linspace(1.0, 2.0, 41)
-    radial = []
-    for beta in (0.0, 1.0, 2.5, 4.0):
-        radial.append([float(table.query((r * math.cos(beta), r * math.sin(beta), z))["tf"])
-                       for r in d])
+    # the right panel shows what the table stores: one bearing (radial symmetry), so tf at
+    # other bearings would repeat these curves; one line per stored height instead
+    if tuple(table.axis_names) != ("distance", "height"):
+        raise TableError(f"{path}: fig10 expects the axes ('distance', 'height'), the table has "
+                         f"{tuple(table.axis_names)}")
+    dist, heights = (np.asarray(a.values, dtype=float) for a in table.axes)
+    stored: dict[str, list[float | None]] = {}
     fig, ax, bx = _heat_map(xs, tf, f"optimal tf at optimal α0 (z = {z:g} m), table range 1-2 m")
-    for beta, row in zip((0.0, 1.0, 2.5, 4.0), radial, strict=True):
-        bx.plot(d, row, label=f"bearing {beta:g} rad")
+    colours = _colours(len(heights))
+    for k, h in enumerate(heights):
+        row = []
+        for i in range(len(dist)):
+            entry = table.point((i, k))
+            row.append(float(entry["tf"]) if entry["status"] == "success" else None)
+        stored[f"{h:.6g}"] = row
+        vals = np.array([np.nan if v is None else v for v in row])
+        bx.plot(dist, vals, "o-", ms=2.5, lw=1.0, color=colours[k], label=f"z = {h:+.2f} m")
     bx.set_xlabel("target distance [m]")
     bx.set_ylabel("optimal tf [s]")
-    bx.set_title("tf against distance at 4 bearings (one stored bearing, rotated)")
-    bx.legend(fontsize=8)
+    bx.set_title(f"stored entries: {len(dist)} distances x {len(heights)} heights "
+                 "(bearing 0; other bearings are its rotations)", fontsize=9)
+    bx.legend(fontsize=7, ncol=2, title="target height", title_fontsize=7)
     fig.suptitle(f"DAVIDE (g = {pf.values['model']['g']:g} m/s²) [quick: interpolated from "
                  f"{path.name}, multiple-shooting entries]")
     fig.tight_layout()
     fig.castopt_facts = {"table": str(path), "table_digest": table.attrs.get("digest"),
-                         "distance": d.tolist(), "tf_by_bearing": radial}
+                         "distance": dist.tolist(), "stored_tf_by_height": stored}
     return fig
 
 
 def make(overrides: dict[str, str] | None = None, quick: bool = False):
-    """Heat map of optimal tf over the target grid plus tf(distance) by bearing.
+    """Heat map of optimal tf over the target grid; right panel: tf against distance of the grid
+    targets and of the global optima solved independently at ``targets.bearings`` bearings per
+    distance.
 
-    ``quick``: interpolated from the DAVIDE lookup table (:func:`from_table`) instead of solved.
+    ``quick``: interpolated from the DAVIDE lookup table (:func:`from_table`) instead of solved;
+    the right panel then shows the table's stored entries by height.
     """
 
     pf = load_problem_file("davide_3d", overrides)

@@ -21,21 +21,33 @@ def draw(results: Sequence[ClosedLoopResult], labels: Sequence[str]) -> plt.Figu
     fig, ax = plt.subplots(figsize=(7.5, 5.0))
     colours = ["tab:blue", "tab:red", "tab:green"]
     facts = {}
-    for r, label, c in zip(results, labels, colours, strict=False):
+    named: set[str] = set()
+
+    def once(text: str) -> str | None:
+        """``text`` the first time (items shared by the casts are named once)."""
+        if text in named:
+            return None
+        named.add(text)
+        return text
+
+    for k, (r, label, c) in enumerate(zip(results, labels, colours, strict=False)):
+        # the casts share their throw: earlier ones are drawn wider, under the later ones
+        lw = 1.6 + 1.6 * (min(len(results), len(labels)) - 1 - k)
         full = r.full_log()
         ee, ph = full["ee"], full["phase"]
         swing = ph <= 1
-        ax.plot(ee[swing, 0], ee[swing, 1], color="0.75", lw=0.6)
+        ax.plot(ee[swing, 0], ee[swing, 1], color="0.75", lw=0.6,
+                label=once("startup swing (end-effector)"))
         fl = ph == PHASE_FLIGHT
         br = ph == PHASE_BRAKED
-        ax.plot(ee[fl, 0], ee[fl, 1], color=c, lw=1.8, label=f"{label}: free flight (parabola)")
-        ax.plot(ee[br, 0], ee[br, 1], color=c, lw=1.8, ls="--",
+        ax.plot(ee[fl, 0], ee[fl, 1], color=c, lw=lw, label=f"{label}: free flight (parabola)")
+        ax.plot(ee[br, 0], ee[br, 1], color=c, lw=lw, ls="--",
                 label=f"{label}: braked (circle about H)")
         s = r.summary
         if np.any(br):
             i = int(np.argmax(br))
-            ax.plot(*ee[i, :2], "o", color=c, ms=5)
-            ax.plot(*full["H"][i], "k+", ms=9)
+            ax.plot(*ee[i, :2], "o", color=c, ms=5, label=f"{label}: brake engaged")
+            ax.plot(*full["H"][i], "k+", ms=9, label=once("H (tether exit) at the brake"))
         # where the target was when the cast ended (a moving target is not at its start)
         tgt = s.get("target_moved_to") or s.get("target_at_end") or s.get("target",
                                                                           s["target_start"])
@@ -50,7 +62,7 @@ def draw(results: Sequence[ClosedLoopResult], labels: Sequence[str]) -> plt.Figu
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title("Impulse-based control: end-effector trajectories (Fig. 15)")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     fig.castopt_facts = {"casts": facts}
     return fig

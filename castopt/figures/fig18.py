@@ -1,5 +1,11 @@
 """Fig. 18: signals of the continuous control: joint variables (a), control (b), end-effector
-trajectory after the startup (c)."""
+trajectory after the startup (c).
+
+Panel (b) draws the tether tension on the left axis and the link torque tau1 on its own right
+axis: right after the throw the link hold (``q1'' = -kp1 (q1 - q1_throw) - kv1 q1'``) stops the
+link's swing velocity, a torque transient (about -12 N m for the Sec. IV-C throw, q1' = 3.9
+rad/s) ten times the tension's scale; its peak and q1' at the throw are annotated from the log
+and recorded in the sidecar."""
 
 from __future__ import annotations
 
@@ -22,13 +28,32 @@ def draw(result: Any, title: str = "") -> Figure:
     axs[0].set_xlabel("t [s] (startup swing, then flight)")
     axs[0].legend(fontsize=8)
     axs[0].set_title("(a) joint variables")
-    axs[1].plot(log["t"], log["f3"], label="tether force f3 [N]")
-    axs[1].plot(log["t"], np.where(log["brake"] == 1, np.nan, log["f3_requested"]), ":",
-                label="commanded tension [N]")
-    axs[1].plot(log["t"], log["tau1"], lw=0.8, label="tau1 [N m]")
-    axs[1].set_xlabel("t [s] (flight only)")
-    axs[1].legend(fontsize=8)
-    axs[1].set_title("(b) control")
+    tb = axs[1]
+    tb.plot(log["t"], log["f3"], label="tether force f3")
+    tb.plot(log["t"], np.where(log["brake"] == 1, np.nan, log["f3_requested"]), ":",
+            label="commanded tension")
+    tb.set_ylabel("tension [N]")
+    tb.set_xlabel("t [s] (flight only)")
+    # tau1 on its own axis: at the throw the link hold (q1'' = -kp1 (q1 - q1_throw) - kv1 q1')
+    # stops the link's swing velocity, a torque transient ten times the tension's scale
+    ta = tb.twinx()
+    ta.plot(log["t"], log["tau1"], lw=0.8, color="tab:green", label="tau1 (right axis)")
+    ta.set_ylabel("link torque tau1 [N m]", color="tab:green")
+    ta.tick_params(axis="y", colors="tab:green")
+    tau1 = np.asarray(log["tau1"], dtype=float)
+    facts_spike = {}
+    if tau1.size:
+        k = int(np.nanargmax(np.abs(tau1)))
+        qd1 = float(log["x"][0, 3])
+        facts_spike = {"tau1_peak": float(tau1[k]), "t_tau1_peak": float(log["t"][k]),
+                       "q1_rate_at_throw": qd1}
+        ta.annotate(f"{tau1[k]:.1f} N m: the link hold\nstops q1' = {qd1:.2f} rad/s",
+                    (log["t"][k], tau1[k]), xytext=(0.1, 0.4), textcoords="axes fraction",
+                    fontsize=7, color="tab:green",
+                    arrowprops={"arrowstyle": "->", "color": "tab:green", "lw": 0.6})
+    lines = tb.get_lines() + ta.get_lines()
+    tb.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="center right")
+    tb.set_title("(b) control")
     axs[2].plot(log["ee"][:, 0], log["ee"][:, 1], label="end-effector")
     axs[2].plot(log["target_true"][:, 0], log["target_true"][:, 1], "k-", lw=3, alpha=0.3,
                 label="target")
@@ -40,7 +65,8 @@ def draw(result: Any, title: str = "") -> Figure:
     fig.tight_layout()
     s = result.summary
     fig.castopt_facts = {"miss_m": s["miss"], "caught": s["caught"], "t_throw": s["t_throw"],
-                         "flight_time": s["flight_time"], "controller": s["controller"]}
+                         "flight_time": s["flight_time"], "controller": s["controller"],
+                         **facts_spike}
     return fig
 
 

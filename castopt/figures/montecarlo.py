@@ -1,5 +1,11 @@
 """The Monte-Carlo study's figure: miss-distance CDF per controller and success rates with their
-95 % Wilson intervals (from :func:`castopt.sim.montecarlo.run_montecarlo`'s result)."""
+95 % Wilson intervals (from :func:`castopt.sim.montecarlo.run_montecarlo`'s result).
+
+Controllers whose results nearly coincide (the variational and the re-solve controller do, on
+most runs) stay distinguishable: every curve has its own line style and marker shape, the markers
+of different curves sit at different trials, and the pairs whose CDFs differ by less than
+:data:`COINCIDE` are named below the curves with their largest difference.
+"""
 
 from __future__ import annotations
 
@@ -8,42 +14,105 @@ from typing import Any
 
 import numpy as np
 
+#: Largest CDF difference (fraction of trials) at which two controllers are named as coinciding.
+COINCIDE = 0.02
+
+_STYLES = ("-", "--", "-.", ":")
+_MARKERS = ("o", "s", "^", "D", "v", "P")
+_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def _misses(result: dict[str, Any], name: str) -> np.ndarray:
+    """Sorted finite miss distances [m] of one controller."""
+    return np.sort([r["miss"] for r in result["rows"] if r["controller"] == name
+                    and math.isfinite(r["miss"])])
+
+
+def cdf_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest difference of the empirical CDFs of two samples (fraction of trials)."""
+    if a.size == 0 or b.size == 0:
+        return math.nan
+    x = np.union1d(a, b)
+    fa = np.searchsorted(a, x, side="right") / a.size
+    fb = np.searchsorted(b, x, side="right") / b.size
+    return float(np.max(np.abs(fa - fb)))
+
+
+def coinciding(result: dict[str, Any], tol: float = COINCIDE) -> list[tuple[str, str, float]]:
+    """Pairs of controllers whose miss CDFs differ by at most ``tol``, with that difference."""
+    names = list(result["summary"])
+    misses = {n: _misses(result, n) for n in names}
+    out = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            gap = cdf_gap(misses[a], misses[b])
+            if math.isfinite(gap) and gap <= tol:
+                out.append((a, b, gap))
+    return out
+
 
 def draw(result: dict[str, Any]) -> Any:
-    """Miss-distance CDF per controller and success rates with their intervals."""
+    """Miss-distance CDF per controller and success rates with their intervals.
+
+    Parameters
+    ----------
+    result
+        :func:`castopt.sim.montecarlo.run_montecarlo`'s result (``summary``, ``rows``,
+        ``trials``, optionally ``catch_radius`` and ``feasible_fraction``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure; ``castopt_facts`` holds the coinciding pairs.
+    """
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.4))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8))
     s = result["summary"]
-    styles = ("-", "--", "-.", ":")
-    for i, name in enumerate(s):
-        m = np.sort([r["miss"] for r in result["rows"] if r["controller"] == name
-                     and math.isfinite(r["miss"])])
-        a.plot(1e3 * np.maximum(m, 1e-3), np.arange(1, m.size + 1) / max(1, m.size),
-               styles[i % len(styles)], lw=1.6 + 0.6 * (len(s) - i - 1) / max(1, len(s)),
-               label=name)
+    names = list(s)
+    k = len(names)
+    for i, name in enumerate(names):
+        m = _misses(result, name)
+        if m.size == 0:
+            continue
+        # markers at about 12 trials per curve, shifted per controller so they never overlap
+        step = max(1, m.size // 12)
+        a.plot(1e3 * np.maximum(m, 1e-3), np.arange(1, m.size + 1) / m.size,
+               _STYLES[i % len(_STYLES)], color=_COLOURS[i % len(_COLOURS)], lw=1.5,
+               marker=_MARKERS[i % len(_MARKERS)], ms=5, mfc="none",
+               markevery=(min(m.size - 1, (i * step) // max(1, k)), step), label=name)
     cr = result.get("catch_radius", 0.05)
     a.axvline(1e3 * cr, color="k", lw=0.6)
     a.text(1e3 * cr, 0.02, " catch radius", fontsize=7)
+    pairs = coinciding(result)
+    if pairs:
+        note = "; ".join(f"{x} and {y} coincide (CDFs differ by at most {100 * g:.1f} % of "
+                         "trials)" for x, y, g in pairs)
+        a.text(0.5, -0.2, note, transform=a.transAxes, ha="center", va="top", fontsize=7)
     a.set_xscale("log")
     a.set_xlabel("miss distance [mm] (below 1 mm drawn at 1 mm)")
     a.set_ylabel("fraction of trials")
+    a.set_ylim(0.0, 1.02)
     a.legend(fontsize=8, loc="upper left")
     labels = ("static", "towards", "away", "moving", "feasible")
-    w = 0.8 / max(1, len(s))
+    w = 0.8 / max(1, k)
     for i, (name, e) in enumerate(s.items()):
         xs = np.arange(len(labels)) + i * w
         g = e["groups"]
-        r = np.array([g[k]["rate"] if g[k]["n"] else 0.0 for k in labels])
-        lo = np.array([g[k]["ci95"][0] for k in labels])
-        hi = np.array([g[k]["ci95"][1] for k in labels])
+        r = np.array([g[key]["rate"] if g[key]["n"] else 0.0 for key in labels])
+        lo = np.array([g[key]["ci95"][0] for key in labels])
+        hi = np.array([g[key]["ci95"][1] for key in labels])
         err = np.vstack([np.maximum(0.0, r - lo), np.maximum(0.0, hi - r)])
-        b.bar(xs, r, w, yerr=err, capsize=3, label=name)
+        b.bar(xs, r, w, yerr=err, capsize=3, color=_COLOURS[i % len(_COLOURS)],
+              hatch=("", "//", "..", "xx", "\\\\", "++")[i % 6], edgecolor="white", label=name)
     b.set_xticks(np.arange(len(labels)) + 0.4 - w / 2, labels)
     b.set_ylabel("success rate (95% Wilson CI)")
-    b.set_ylim(0, 1.18)
-    b.legend(fontsize=8, ncol=len(s), loc="upper center")
+    b.set_ylim(0, 1.02)
+    # above the axes, outside the bars
+    b.legend(fontsize=8, ncol=k, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
     fig.suptitle(f"Monte Carlo, {result['trials']} trials "
                  f"(feasible fraction {100 * result.get('feasible_fraction', math.nan):.1f}%)")
     fig.tight_layout()
+    fig.castopt_facts = {"coinciding": [{"controllers": [x, y], "max_cdf_difference": g}
+                                        for x, y, g in pairs]}
     return fig

@@ -1,0 +1,114 @@
+"""What the figures show: every controller visible, legends complete and off the data, axes
+labelled, panels that draw real, distinct data."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from castopt.figures import fig10, fig15, fig18, montecarlo  # noqa: E402
+
+
+def _group(rate: float, n: int = 10) -> dict:
+    return {"rate": rate, "n": n, "caught": int(rate * n), "ci95": [max(0.0, rate - 0.1),
+                                                                    min(1.0, rate + 0.1)]}
+
+
+def _mc_result(misses: dict[str, list[float]]) -> dict:
+    rows = [{"controller": c, "miss": m} for c, ms in misses.items() for m in ms]
+    groups = ("static", "towards", "away", "moving", "feasible")
+    summary = {c: {"groups": {g: _group(0.5 + 0.1 * i) for g in groups}}
+               for i, c in enumerate(misses)}
+    return {"rows": rows, "summary": summary, "trials": 40, "feasible_fraction": 1.0,
+            "catch_radius": 0.05}
+
+
+def test_cdf_gap_is_the_largest_cdf_difference():
+    a = np.array([1.0, 2.0, 3.0, 4.0])
+    assert montecarlo.cdf_gap(a, a) == 0.0
+    assert montecarlo.cdf_gap(a, a + 10.0) == 1.0
+    assert montecarlo.cdf_gap(a, np.array([1.0, 2.0, 3.0, 40.0])) == pytest.approx(0.25)
+
+
+def test_montecarlo_keeps_coinciding_controllers_visible_and_the_legend_off_the_bars():
+    rng = np.random.default_rng(0)
+    same = list(rng.uniform(0.001, 0.2, 60))
+    res = _mc_result({"impulse": list(rng.uniform(0.01, 0.3, 60)), "variational": same,
+                      "predictive": list(rng.uniform(0.001, 0.03, 60)),
+                      "resolve": [m * (1 + 1e-9) for m in same]})
+    fig = montecarlo.draw(res)
+    cdf, bars = fig.axes
+    lines = [ln for ln in cdf.get_lines() if ln.get_label() in res["summary"]]
+    assert [ln.get_label() for ln in lines] == list(res["summary"])
+    assert len({(ln.get_linestyle(), ln.get_marker()) for ln in lines}) == len(lines)
+    # the coinciding pair is named, and its markers sit at different trials
+    assert fig.castopt_facts["coinciding"][0]["controllers"] == ["variational", "resolve"]
+    assert any("variational and resolve coincide" in t.get_text() for t in cdf.texts)
+    var, resolve = (ln for ln in lines if ln.get_label() in ("variational", "resolve"))
+    assert var.get_markevery() != resolve.get_markevery()
+    # the legend of the bars lies above the axes: it covers no bar
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    legend_box = bars.get_legend().get_window_extent(renderer)
+    assert legend_box.y0 >= bars.get_window_extent(renderer).y1 - 1.0
+
+
+def test_montecarlo_names_no_pair_when_the_controllers_differ():
+    rng = np.random.default_rng(1)
+    res = _mc_result({"impulse": list(rng.uniform(0.05, 0.3, 30)),
+                      "predictive": list(rng.uniform(0.001, 0.03, 30))})
+    fig = montecarlo.draw(res)
+    assert fig.castopt_facts["coinciding"] == []
+    assert not any("coincide" in t.get_text() for t in fig.axes[0].texts)
+
+
+def test_fig15_legend_names_every_drawn_item():
+    fig = fig15.make(quick=True)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    for item in ("startup swing", "free flight", "braked", "brake engaged", "H (tether exit)",
+                 "target", "base"):
+        assert any(item in label for label in labels), (item, labels)
+
+
+def test_fig18_control_panel_is_labelled_and_the_torque_spike_has_its_own_axis():
+    fig = fig18.make(quick=True)
+    tension_ax = next(a for a in fig.axes if a.get_title() == "(b) control")
+    torque_ax = next(a for a in fig.axes if "tau1" in a.get_ylabel())
+    assert tension_ax.get_ylabel() == "tension [N]"
+    assert torque_ax is not tension_ax and torque_ax.bbox.bounds == tension_ax.bbox.bounds
+    facts = fig.castopt_facts
+    tension = np.concatenate([ln.get_ydata() for ln in tension_ax.get_lines()])
+    tension = tension[np.isfinite(tension)]
+    # the spike is drawn on the torque axis; the tension axis spans the tension only
+    lo, hi = tension_ax.get_ylim()
+    assert lo <= tension.min() and hi >= tension.max()
+    assert hi - lo < 2 * (tension.max() - tension.min()) + 1.0
+    assert abs(facts["tau1_peak"]) > hi - lo
+    assert torque_ax.get_ylim()[0] <= facts["tau1_peak"] <= torque_ax.get_ylim()[1]
+    # the annotated cause: the link's rate at the throw, stopped by the hold
+    assert facts["q1_rate_at_throw"] != 0.0
+    assert any(f"{facts['q1_rate_at_throw']:.2f} rad/s" in t.get_text()
+               for t in torque_ax.texts)
+
+
+def test_fig10_quick_right_panel_draws_the_stored_entries_by_height():
+    from castopt.lut.table import LookupTable
+    from castopt.problems import load_problem_file
+
+    fig = fig10.make(quick=True)
+    right = fig.axes[1]
+    table = LookupTable.load(fig10.TABLE, expect=load_problem_file("davide_3d"))
+    dist, heights = (np.asarray(a.values) for a in table.axes)
+    lines = right.get_lines()
+    assert len(lines) == len(heights)
+    for k, line in enumerate(lines):
+        stored = [float(table.point((i, k))["tf"]) for i in range(len(dist))]
+        assert np.allclose(line.get_xdata(), dist) and np.allclose(line.get_ydata(), stored)
+    curves = np.array([ln.get_ydata() for ln in lines])
+    assert np.min(np.ptp(curves, axis=0)) > 1e-3  # distinct curves, not one rotated copy
+    assert "bearing" not in " ".join(t.get_text() for t in right.get_legend().get_texts())
+    assert np.isfinite(curves).all()
