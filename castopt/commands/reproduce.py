@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from typing import Any
 
@@ -26,7 +27,10 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int]:
     output_dir(args.out)
     progress = None if args.json else (lambda line: print(f"... {line}", file=sys.stderr,
                                                           flush=True))
-    report = reproduce(args.out, quick=args.quick, progress=progress)
+    words = getattr(args, "invocation", None)
+    command = (" ".join(shlex.quote(a) for a in ["castopt", *words]) if words is not None
+               else None)
+    report = reproduce(args.out, quick=args.quick, progress=progress, command=command)
     summary = report.summary()
     if not args.json:
         summary = {"out": summary["out"], "seconds": summary["seconds"],

@@ -62,7 +62,9 @@ def _markdown(report: ReproductionReport) -> str:
         "",
         f"Made by `{report.command}` (castopt {castopt.__version__}) in "
         f"{report.seconds:.1f} s{mode}.",
-        "Every number below was computed by that run.",
+        "The paper column quotes the paper; every other cell was computed by that run, and each "
+        "verdict (agree) is derived from the measured numbers by the claim's judge "
+        "(castopt/reproduce/claims.py).",
         "",
         f"Run completed: {report.completed}. Claims: {report.claim_counts()['agree']} agree, "
         f"{report.claim_counts()['disagree']} do not, {report.claim_counts()['not_comparable']} "
@@ -93,7 +95,8 @@ def _figure_names() -> list[str]:
 
 
 def run(out: str | Path = "out", quick: bool = False,
-        progress: Callable[[str], None] | None = None) -> ReproductionReport:
+        progress: Callable[[str], None] | None = None,
+        command: str | None = None) -> ReproductionReport:
     """Draw every figure, evaluate every claim, write ``REPORT.md`` and ``summary.json``.
 
     Parameters
@@ -104,6 +107,8 @@ def run(out: str | Path = "out", quick: bool = False,
         Coarser grids and fewer trials (the ``make demo`` setting, under 5 minutes).
     progress
         Called with a line of text as each step starts (e.g. ``print``).
+    command
+        The command line recorded in the report (default: this process's ``sys.argv``).
     """
     from castopt.figures.save import save_figure
     from castopt.reproduce import claims as claims_module
@@ -112,7 +117,7 @@ def run(out: str | Path = "out", quick: bool = False,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    command = " ".join(shlex.quote(a) for a in sys.argv) or "castopt reproduce"
+    command = command or " ".join(shlex.quote(a) for a in sys.argv) or "castopt reproduce"
     figures: dict[str, dict[str, Any]] = {}
     for name in _figure_names():
         say(f"figure {name}")
