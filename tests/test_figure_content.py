@@ -112,3 +112,13 @@ def test_fig10_quick_right_panel_draws_the_stored_entries_by_height():
     assert np.min(np.ptp(curves, axis=0)) > 1e-3  # distinct curves, not one rotated copy
     assert "bearing" not in " ".join(t.get_text() for t in right.get_legend().get_texts())
     assert np.isfinite(curves).all()
+
+
+def test_fig9_marks_the_paper_angle_in_castopts_conventions():
+    from castopt.figures.fig9 import paper_angle_here
+
+    w = 2 * np.pi
+    assert paper_angle_here(w) == pytest.approx(7 * np.pi / 4)  # default sense of rotation
+    assert paper_angle_here(-w) == pytest.approx(5 * np.pi / 4)  # the printed throw state
+    # the mirror tf(phi; -w) = tf(pi - phi; w) maps one onto the other
+    assert (paper_angle_here(w) + paper_angle_here(-w)) % (2 * np.pi) == pytest.approx(np.pi)

@@ -2,7 +2,9 @@
 
 Each curve is a sweep of fixed angles (relative to the target bearing) through one built NLP,
 seeded from simulated flights and continued between neighbouring angles; the marked point is the
-global optimum (local solve with alpha0 free from the best sweep points, then refinement).
+global optimum (local solve with alpha0 free from the best sweep points, then refinement). The
+dashed line is the paper's 3 pi / 4 translated into castopt's conventions
+(:func:`paper_angle_here`: 7 pi / 4 with the default omega0 > 0).
 """
 
 from __future__ import annotations
@@ -13,6 +15,20 @@ import numpy as np
 
 from castopt.models.davide_ocp import DavideMinTime
 from castopt.problems import load_problem_file
+
+PAPER_ANGLE = 3 * math.pi / 4
+
+
+def paper_angle_here(omega0: float) -> float:
+    """The paper's optimum 3 pi / 4 as a castopt angle ``alpha0 - bearing`` in ``[0, 2 pi)``.
+
+    The paper's value reads as counted from the platform to the target direction
+    (``bearing - alpha0``) with its printed throw state, which is castopt's model with the
+    opposite sense of rotation (docs/davide-3d.md). With ``omega0 < 0`` (the printed state) it is
+    ``-3 pi / 4``; with ``omega0 > 0`` the mirror ``tf(phi; -w) = tf(pi - phi; w)`` maps it to
+    ``pi + 3 pi / 4``.
+    """
+    return float((-PAPER_ANGLE if omega0 < 0 else math.pi + PAPER_ANGLE) % (2 * math.pi))
 
 
 def make(overrides: dict[str, str] | None = None, quick: bool = False):
@@ -48,7 +64,10 @@ def make(overrides: dict[str, str] | None = None, quick: bool = False):
         facts["distances"][str(d)] = entry
     for a in (0.0, math.pi, 2 * math.pi):
         ax.axvline(a, color="0.6", lw=0.8, ls=":")
-    ax.axvline(3 * math.pi / 4, color="k", lw=0.8, ls="--", label="paper: 3π/4")
+    here = paper_angle_here(solver.geom.omega0)
+    facts["paper_angle_alpha0_minus_bearing"] = here
+    ax.axvline(here, color="k", lw=0.8, ls="--",
+               label=f"paper's 3π/4 in these conventions ({here / math.pi:.2f}π)")
     ax.set_xlabel("throwing angle α0 − target bearing [rad]  (dotted: target in the platform "
                   "plane, infeasible)")
     ax.set_ylabel("optimal tf [s]")
