@@ -8,6 +8,7 @@ data and the same pixels. The quick figures run in the default suite, the others
 from __future__ import annotations
 
 import json
+import math
 import shlex
 from pathlib import Path
 
@@ -34,6 +35,18 @@ def _content(png: Path) -> tuple[dict, np.ndarray]:
     return side, mpimg.imread(png)
 
 
+def _same(a, b, rel: float = 1e-6) -> bool:
+    """Equal sidecar data, numbers to ``rel`` (fig14's OpenCV calibration differs between runs of
+    one process by about 1e-8 relative)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k], rel) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y, rel) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=rel)
+    return a == b
+
+
 def _run_recorded(png: Path, cwd: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
     """Run the command recorded in ``png``'s sidecar from ``cwd``."""
     words = shlex.split(json.loads(png.with_suffix(".json").read_text())["command"])
@@ -42,6 +55,13 @@ def _run_recorded(png: Path, cwd: Path, monkeypatch: pytest.MonkeyPatch, capsys)
     monkeypatch.chdir(cwd)
     assert main(words[1:]) == 0, capsys.readouterr().err
     capsys.readouterr()
+
+
+def test_same_compares_the_data():
+    assert _same({"a": [1.0, "x", {"b": 2}]}, {"a": [1.0 + 1e-9, "x", {"b": 2}]})
+    assert not _same({"a": [1.0]}, {"a": [1.001]})
+    assert not _same({"a": 1}, {"a": 1, "b": 2})
+    assert not _same({"a": "x"}, {"a": "y"})
 
 
 def test_every_figure_is_checked():
@@ -61,7 +81,7 @@ def test_sidecar_command_redraws_the_figure(name, tmp_path, monkeypatch, capsys)
     # the recorded command has no --out: it writes to the default folder of its working folder
     again = tmp_path / "again" / "out" / f"{name}.png"
     side2, pixels2 = _content(again)
-    assert side2 == side
+    assert _same(side2, side), (side2, side)
     assert pixels2.shape == pixels.shape and np.array_equal(pixels2, pixels)
 
 
@@ -85,7 +105,7 @@ def test_simulate_out_sidecars_redraw_their_figures(controller, names, tmp_path,
     _run_recorded(out / f"{names[0]}.json", tmp_path / "cwd", monkeypatch, capsys)
     for n in names:
         side, pixels = _content(out / f"{n}.png")
-        assert side == before[n][0]
+        assert _same(side, before[n][0])
         assert np.array_equal(pixels, before[n][1])
 
 
@@ -99,7 +119,7 @@ def test_sidecar_command_keeps_the_overrides(tmp_path, monkeypatch, capsys):
     assert not np.array_equal(pixels, default_pixels)  # the override changes the figure
     _run_recorded(first / "fig7.png", tmp_path / "again", monkeypatch, capsys)
     side2, pixels2 = _content(tmp_path / "again" / "out" / "fig7.png")
-    assert side2 == side and np.array_equal(pixels2, pixels)
+    assert _same(side2, side) and np.array_equal(pixels2, pixels)
 
 
 def _draw_default_fig7(tmp_path: Path, capsys) -> Path:
