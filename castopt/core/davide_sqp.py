@@ -401,7 +401,8 @@ def _lagrangian_hv(z: np.ndarray, free: np.ndarray, d: np.ndarray, lam: np.ndarr
 @jit
 def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
               dur_var: np.ndarray, dur_w: np.ndarray, u_var: np.ndarray, u_fix: np.ndarray,
-              substeps: np.ndarray, alpha_var: int, alpha_fix: float, b: float, r: float,
+              substeps: np.ndarray, substeps_h: np.ndarray, alpha_var: int, alpha_fix: float,
+              b: float, r: float,
               omega0: float, m: float, g: float, x0_in: np.ndarray, use_x0: bool,
               bound_tol: float, ctol: float, gtol: float, mtol: float,
               max_iter: int) -> tuple:
@@ -417,6 +418,9 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
         variables ``<= gtol`` and no bound multiplier of the wrong sign beyond ``mtol``.
     max_iter
         Newton iterations (each one KKT solve).
+    substeps_h
+        RK4 steps per interval of the Hessian's gradient differences (``substeps`` or fewer:
+        the Hessian only shapes the steps, the end state and its Jacobian set the solution).
 
     Returns
     -------
@@ -450,7 +454,12 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
         gf[dur_var[k]] += dur_w[k]
     J = np.zeros((6, n))
     Jp = np.zeros((6, n))
+    Jc = np.zeros((6, n))
     zp = np.empty(n)
+    coarse = False
+    for k in range(substeps.shape[0]):
+        if substeps_h[k] != substeps[k]:
+            coarse = True
     lam = np.zeros(6)
     c = np.empty(6)
     status = SQP_ITERATION_LIMIT
@@ -538,10 +547,16 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
         for q in range(6):
             py[q] = -ut_c[q] / sv[q]
         dy = Y @ py
-        gl = J.T @ lam
+        if coarse:
+            program_end(z, dur_var, dur_w, u_var, u_fix, substeps_h, alpha_var, alpha_fix, b, r,
+                        omega0, m, g, x0_in, use_x0, Jc, True)
+            evals += 1
+            gl = Jc.T @ lam
+        else:
+            gl = J.T @ lam
         hdy = np.empty(nf)
-        _lagrangian_hv(z, free, dy, lam, gl, dur_var, dur_w, u_var, u_fix, substeps, alpha_var,
-                       alpha_fix, b, r, omega0, m, g, x0_in, use_x0, Jp, zp, hdy)
+        _lagrangian_hv(z, free, dy, lam, gl, dur_var, dur_w, u_var, u_fix, substeps_h,
+                       alpha_var, alpha_fix, b, r, omega0, m, g, x0_in, use_x0, Jp, zp, hdy)
         evals += 1
         d = dy.copy()
         hd = hdy.copy()
@@ -550,7 +565,7 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
             col = np.empty(nf)
             for q in range(nz):
                 _lagrangian_hv(z, free, Z[:, q].copy(), lam, gl, dur_var, dur_w, u_var, u_fix,
-                               substeps, alpha_var, alpha_fix, b, r, omega0, m, g, x0_in,
+                               substeps_h, alpha_var, alpha_fix, b, r, omega0, m, g, x0_in,
                                use_x0, Jp, zp, col)
                 evals += 1
                 HZ[:, q] = col
@@ -599,3 +614,103 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
                 z[j] = lo[j]
                 ws[j] = AT_LOWER
     return z, lam, ws, status, it, defect
+
+
+@jit
+def switching_margin(z: np.ndarray, lam: np.ndarray, dur_var: np.ndarray, dur_w: np.ndarray,
+                     u_var: np.ndarray, u_fix: np.ndarray, substeps: np.ndarray, alpha_var: int,
+                     alpha_fix: float, b: float, r: float, omega0: float, m: float, g: float,
+                     u_lo: float, u_hi: float, x0_in: np.ndarray, use_x0: bool) -> tuple:
+    """Sign check of the switching function of a bang-bang program (minimum principle).
+
+    The discrete costate ``mu`` is carried back from ``mu(end) = lam`` through the RK4 steps;
+    on every step of every interval with fixed tensions the switching function of cable ``i``
+    is ``sigma_i = mu_next^T dPhi/du_i / h`` (the first-order change of ``tf + lam^T x(end)``
+    per unit of tension and time). A tension at ``u_hi`` needs ``sigma_i <= 0``, one at
+    ``u_lo`` needs ``sigma_i >= 0``; interior or variable tensions are not checked.
+
+    Returns
+    -------
+    tuple
+        ``(worst, scale, interval, cable, fraction)``: the largest wrong-sign value (0 if
+        none), the largest ``|sigma|``, where the worst value sits (-1 if none) and how far into
+        that interval (0..1).
+    """
+    n_iv = dur_var.shape[0]
+    alpha = z[alpha_var] if alpha_var >= 0 else alpha_fix
+    attach, dattach = np.empty((3, 3)), np.empty((3, 3))
+    x0, dx0 = np.empty(6), np.empty(6)
+    throw_geometry(alpha, b, r, omega0, attach, dattach, x0, dx0)
+    if use_x0:
+        for i in range(6):
+            x0[i] = x0_in[i]
+    total = 0
+    for k in range(n_iv):
+        total += substeps[k]
+    Dx = np.empty((total, 6, 6))
+    Du = np.empty((total, 6, 3))
+    hs = np.empty(total)
+    owner = np.empty(total, dtype=np.int64)
+    x = x0.copy()
+    xn = np.empty(6)
+    D = np.empty((6, 11))
+    kw = np.empty((5, 6))
+    Dw = np.empty((5, 6, 11))
+    u = np.empty(3)
+    j = 0
+    for k in range(n_iv):
+        dur = dur_w[k] * z[dur_var[k]]
+        for i in range(3):
+            u[i] = z[u_var[k, i]] if u_var[k, i] >= 0 else u_fix[k, i]
+        S = substeps[k]
+        for _ in range(S):
+            rk4_step_jac(x, u, dur / S, attach, dattach, m, g, xn, D, kw, Dw)
+            for a in range(6):
+                for q in range(6):
+                    Dx[j, a, q] = D[a, q]
+                for q in range(3):
+                    Du[j, a, q] = D[a, 6 + q]
+            hs[j] = dur / S
+            owner[j] = k
+            j += 1
+            for a in range(6):
+                x[a] = xn[a]
+    mu = lam.copy()
+    tmp = np.empty(6)
+    worst, scale = 0.0, 0.0
+    w_iv, w_cable, w_step = -1, -1, -1
+    first = np.empty(n_iv, dtype=np.int64)
+    acc_s = 0
+    for k in range(n_iv):
+        first[k] = acc_s
+        acc_s += substeps[k]
+    for j in range(total - 1, -1, -1):
+        k = owner[j]
+        if hs[j] > 0.0:
+            for i in range(3):
+                sig = 0.0
+                for a in range(6):
+                    sig += mu[a] * Du[j, a, i]
+                sig /= hs[j]
+                scale = max(scale, abs(sig))
+                if u_var[k, i] >= 0:
+                    continue
+                level = u_fix[k, i]
+                bad = 0.0
+                if level >= u_hi:
+                    bad = sig
+                elif level <= u_lo:
+                    bad = -sig
+                if bad > worst:
+                    worst, w_iv, w_cable, w_step = bad, k, i, j
+        for q in range(6):
+            acc = 0.0
+            for a in range(6):
+                acc += Dx[j, a, q] * mu[a]
+            tmp[q] = acc
+        for q in range(6):
+            mu[q] = tmp[q]
+    frac = 0.0
+    if w_iv >= 0:
+        frac = (w_step - first[w_iv] + 0.5) / substeps[w_iv]
+    return worst, scale, w_iv, w_cable, frac

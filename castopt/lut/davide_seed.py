@@ -6,8 +6,9 @@ rotated target (same tensions and ``tf``, throwing angle ``beta + alpha0_relativ
 target between grid points the corners of its grid cell, rotated, seed a local solve with the
 angle free (the active-set SQP of :mod:`castopt.models.davide_sqp`, about a millisecond each);
 the fastest converged one is refined and checked like
-:meth:`~castopt.models.davide_ocp.DavideMinTime.optimise`'s answer. The corners are all tried
-because the optimum's branch (the throwing-angle basin) can change inside a cell.
+:meth:`~castopt.models.davide_ocp.DavideMinTime.optimise`'s answer. Where the corners' relative
+throwing angles agree (one branch of the optimum in the cell) the nearest converged corner is
+used; where they differ (the branch changes inside the cell) every corner is tried.
 
 Outside the table's domain, or when no corner converges, the full global search runs and the
 result says so (:attr:`SeededResult.source`).
@@ -27,6 +28,10 @@ from castopt.errors import TableError
 from castopt.lut.table import LookupTable
 from castopt.models.davide import check_target
 from castopt.models.davide_ocp import DavideMinTime, DavideResult, bearing
+
+#: Largest spread [rad] of the relative throwing angles of a grid cell's corners taken as one
+#: branch of the optimum (a branch change jumps by about a radian or more).
+BRANCH_SPREAD = 0.3
 
 
 @dataclass
@@ -134,7 +139,15 @@ def optimum_from_table(solver: DavideMinTime, table: LookupTable,
     beta = bearing(target)
     best = None
     data = table.data
-    for flat in _corners(table, q):
+    corners = _corners(table, q)
+    rel = np.array([float(data["alpha0_relative"][f]) for f in corners])
+    # one branch in the cell (its corners' relative throwing angles agree): the nearest corner
+    # suffices; a branch change inside the cell: every corner, the fastest answer kept
+    spread = float(np.max(np.abs(np.angle(np.exp(1j * (rel - rel[0])))))) if len(rel) else 0.0
+    one_branch = spread <= BRANCH_SPREAD
+    for flat in corners:
+        if one_branch and best is not None:
+            break
         i, j = np.unravel_index(flat, table.grid_shape)
         alpha = beta + float(data["alpha0_relative"][flat])
         sol = solver.sqp.solve_grid(target, data["u"][flat], float(data["tf"][flat]), alpha,

@@ -31,7 +31,6 @@ import numpy as np
 
 from castopt.core.davide import pd_seed_flight, rk4_piecewise
 from castopt.errors import ParameterError, SolveError
-from castopt.models.davide_sqp import DavideSQP
 from castopt.models.davide import (
     CONTROL_NAMES,
     STATE_NAMES,
@@ -42,6 +41,7 @@ from castopt.models.davide import (
     normal_coordinate,
     throw_state,
 )
+from castopt.models.davide_sqp import DavideSQP
 from castopt.ocp import (
     IpoptOptions,
     MultipleShooting,
@@ -51,6 +51,7 @@ from castopt.ocp import (
     SolveStatus,
     StaticVariable,
     SwitchingTimeRefinement,
+    detect_structure,
 )
 from castopt.params import Field, Schema
 
@@ -470,13 +471,24 @@ class DavideMinTime:
     def refine(self, grid: Solution, fix_alpha0: float | None = None) -> tuple[Solution, float]:
         """Bang-bang refinement of a grid solution and its independent check.
 
-        Returns the refined solution (status ``numerical_error`` with a message if the
-        independent re-integration misses the target state by more than ``defect_tol``) and the
-        defect.
+        With ``method = "sqp"`` the structure read off the grid is solved by the active-set SQP
+        and accepted when its switching function has the right sign everywhere; otherwise (a
+        structure the check rejects, or no convergence) the switching-time refinement of
+        :mod:`castopt.ocp` runs, which also inserts the arcs the check asks for, and the SQP's
+        verdict is kept in the message. Returns the refined solution (status
+        ``numerical_error`` with a message if the independent re-integration misses the target
+        state by more than ``defect_tol``) and the defect.
         """
-        fix = {"alpha0": fix_alpha0} if fix_alpha0 is not None else None
-        refined = self.refinement.refine(self.problem, grid, fix_statics=fix,
-                                         raise_on_failure=False)
+        note = ""
+        refined = None
+        if self.settings.method == "sqp":
+            refined, note = self._refine_sqp(grid, fix_alpha0)
+        if refined is None:
+            fix = {"alpha0": fix_alpha0} if fix_alpha0 is not None else None
+            refined = self.refinement.refine(self.problem, grid, fix_statics=fix,
+                                             raise_on_failure=False)
+            if note:
+                refined.message = f"{note}; {refined.message}" if refined.message else note
         if not refined.success:
             return refined, math.inf
         defect = self.check(refined)
@@ -485,6 +497,65 @@ class DavideMinTime:
             refined.message = (f"independent re-integration misses the target state by "
                                f"{defect:.3g} > {self.settings.defect_tol:.1g}")
         return refined, defect
+
+    def _refine_sqp(self, grid: Solution,
+                    fix_alpha0: float | None) -> tuple[Solution | None, str]:
+        """The SQP refinement, or None and why it was not accepted."""
+        ref = self.refinement
+        st = detect_structure(self.problem, grid, level_tol=ref.level_tol,
+                              max_transition=ref.max_transition, max_switches=ref.max_switches)
+        if not st.bang_bang:
+            return None, ""
+        steps = self.settings.refine_segments * self.settings.refine_substeps
+        alpha = grid.statics["alpha0"] if fix_alpha0 is None else fix_alpha0
+        # converged on a coarse integration first (steps / 8 per arc), then polished on the
+        # refinement's own (one or two Newton steps: the discretisation moves tf by ~1e-7 s)
+        coarse = self.sqp.solve_arcs(grid.parameters["target"], st.levels, st.durations,
+                                     alpha, max(16, steps // 8), free_alpha=fix_alpha0 is None)
+        start_d = np.diff(coarse.t) if coarse.success else st.durations
+        start_a = coarse.statics["alpha0"] if coarse.success else alpha
+        sol = self.sqp.solve_arcs(grid.parameters["target"], st.levels, start_d, start_a,
+                                  steps, free_alpha=fix_alpha0 is None)
+        if not sol.success:
+            return None, f"SQP refinement: {sol.message}"
+        if sol.tf > grid.tf + ref.worse_margin * max(grid.tf, 1.0):
+            return None, (f"SQP refinement converged to a worse point (tf {sol.tf:.10g} > grid "
+                          f"{grid.tf:.10g})")
+        inserted, note = 0, ""
+        while True:
+            worst, scale, arc, cable, frac = self.sqp.switching_check(sol, steps)
+            if worst <= ref.verify_tol * scale:
+                break
+            # a needle of the other level where the switching function has the wrong sign:
+            # a zero-length arc the SQP grows only if it lowers tf (as castopt.ocp's check)
+            levels = np.asarray(sol.u, dtype=float)
+            dur = np.diff(sol.t)
+            flip = levels[arc].copy()
+            flip[cable] = self.u_lower if flip[cable] >= self.geom.u_max else self.geom.u_max
+            new_levels = np.vstack([levels[:arc], levels[arc], flip, levels[arc],
+                                    levels[arc + 1:]])
+            new_dur = np.r_[dur[:arc], frac * dur[arc], 0.0, (1 - frac) * dur[arc],
+                            dur[arc + 1:]]
+            found = self.sqp.solve_arcs(grid.parameters["target"], new_levels, new_dur,
+                                        sol.statics["alpha0"], steps,
+                                        free_alpha=fix_alpha0 is None)
+            where = (f"switching function of {CONTROL_NAMES[cable]} has the wrong sign on arc "
+                     f"{arc + 1} ({worst:.3g} of max {scale:.3g})")
+            if not found.success:
+                return None, f"SQP refinement: {where}; the re-solve with that arc inserted " \
+                             f"failed ({found.message})"
+            if found.tf >= sol.tf - 1e-9 * max(sol.tf, 1.0):
+                note = f"{where} but inserting that arc does not lower tf: kept"
+                break
+            inserted += 1
+            if inserted > ref.max_insertions:
+                return None, (f"SQP refinement: {inserted} arcs inserted, each lowering tf: "
+                              "the structure may not be bang-bang")
+            sol = found
+            note = f"{inserted} arc(s) inserted where the switching function asked for them"
+        sol.arcs = tuple(a for a in sol.arcs if a.duration > 1e-11 * max(sol.tf, 1e-300))
+        sol.message = note
+        return sol, ""
 
     def integrate_arcs(self, refined: Solution, steps: int | None = None) -> np.ndarray:
         """States at the arc ends of the refined controls, integrated by the numba kernel."""

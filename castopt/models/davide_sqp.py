@@ -30,6 +30,7 @@ from castopt.core.davide_sqp import (
     SQP_ITERATION_LIMIT,
     program_states,
     sqp_solve,
+    switching_margin,
 )
 from castopt.errors import ParameterError
 from castopt.models.davide import CONTROL_NAMES, STATE_NAMES, DavideGeometry
@@ -56,9 +57,10 @@ class SQPSettings:
     bound_tol
         Variables of the warm start within this (times ``max(1, |bound|)``) of a bound start on
         it: IPOPT's solutions sit about 1e-6 inside the bounds.
-    stage_step, stage_ctol
+    stage_step, stage_ctol, stage_iter
         A start whose end state is farther than ``stage_step`` [m, m/s] from the goal reaches
-        it in stages of at most that size, each solved to ``stage_ctol``.
+        it in stages of at most that size; each stage but the last takes at most
+        ``stage_iter`` Newton iterations (to ``stage_ctol``): a predictor for the next.
     """
 
     max_iter: int = 40
@@ -68,6 +70,7 @@ class SQPSettings:
     bound_tol: float = 1e-4
     stage_step: float = 0.02
     stage_ctol: float = 1e-6
+    stage_iter: int = 3
 
 
 @dataclass
@@ -79,6 +82,7 @@ class Program:
     u_var: np.ndarray
     u_fix: np.ndarray
     substeps: np.ndarray
+    substeps_h: np.ndarray
     alpha_var: int
     lo: np.ndarray
     hi: np.ndarray
@@ -126,12 +130,16 @@ class DavideSQP:
         if free_alpha:
             alpha_var = n_u + 1
             lo, hi = np.r_[lo, -np.inf], np.r_[hi, np.inf]
+        sub = np.full(N, self.substeps, dtype=np.int64)
         return Program(np.full(N, n_u, dtype=np.int64), np.full(N, 1.0 / N),
                        np.arange(n_u, dtype=np.int64).reshape(N, 3), np.zeros((N, 3)),
-                       np.full(N, self.substeps, dtype=np.int64), alpha_var, lo, hi)
+                       sub, sub, alpha_var, lo, hi)
 
-    def arc_program(self, levels: np.ndarray, steps_per_arc: int, free_alpha: bool) -> Program:
-        """Switching times: ``z = (d_1, ..., d_K[, alpha])`` with the tensions ``levels``."""
+    def arc_program(self, levels: np.ndarray, steps_per_arc: int, free_alpha: bool,
+                    hessian_steps: int | None = None) -> Program:
+        """Switching times: ``z = (d_1, ..., d_K[, alpha])`` with the tensions ``levels``
+        (``hessian_steps`` RK4 steps per arc in the Hessian's differences, default
+        ``max(8, steps_per_arc // 8)``)."""
         levels = np.asarray(levels, dtype=float).reshape(-1, 3)
         K = len(levels)
         lo, hi = np.zeros(K), np.full(K, self.tf_bounds[1])
@@ -139,9 +147,12 @@ class DavideSQP:
         if free_alpha:
             alpha_var = K
             lo, hi = np.r_[lo, -np.inf], np.r_[hi, np.inf]
+        hs = hessian_steps or max(8, int(steps_per_arc) // 8)
         return Program(np.arange(K, dtype=np.int64), np.ones(K),
                        np.full((K, 3), -1, dtype=np.int64), levels.copy(),
-                       np.full(K, int(steps_per_arc), dtype=np.int64), alpha_var, lo, hi)
+                       np.full(K, int(steps_per_arc), dtype=np.int64),
+                       np.full(K, min(int(hs), int(steps_per_arc)), dtype=np.int64), alpha_var,
+                       lo, hi)
 
     def _run(self, prog: Program, z0: np.ndarray, alpha_fix: float, target: np.ndarray,
              x0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, float,
@@ -168,11 +179,12 @@ class DavideSQP:
             gk = goal if last else start + (k / stages) * (goal - start)
             z, lam, ws, status, it, defect = sqp_solve(
                 z, prog.lo, prog.hi, gk, prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix,
-                prog.substeps, prog.alpha_var, float(alpha_fix), geom.b, geom.r, geom.omega0,
-                geom.m, geom.g, xin, use_x0, st.bound_tol, st.ctol if last else st.stage_ctol,
-                st.gtol if last else st.stage_ctol, st.mtol, st.max_iter)
+                prog.substeps, prog.substeps_h, prog.alpha_var, float(alpha_fix), geom.b, geom.r,
+                geom.omega0, geom.m, geom.g, xin, use_x0, st.bound_tol,
+                st.ctol if last else st.stage_ctol, st.gtol if last else st.stage_ctol, st.mtol,
+                st.max_iter if last else st.stage_iter)
             total += int(it)
-            if not last and status != SQP_CONVERGED and not defect <= st.stage_ctol:
+            if not last and not math.isfinite(defect):
                 break
         return z, lam, ws, int(status), total, float(defect), time.perf_counter() - t0
 
@@ -239,6 +251,26 @@ class DavideSQP:
                              {"z": z, "lam": lam, "working_set": ws})
         sol.arcs = arcs
         return sol
+
+    def switching_check(self, sol: Solution, steps_per_arc: int,
+                        x0: np.ndarray | None = None) -> tuple[float, float, int, int, float]:
+        """Minimum-principle sign check of a :meth:`solve_arcs` solution.
+
+        Returns ``(worst, scale, arc, cable, fraction)`` of
+        :func:`castopt.core.davide_sqp.switching_margin` (``worst > tol * scale``: a needle
+        variation of that cable, at that fraction of that arc, lowers tf to first order).
+        """
+        levels = np.asarray(sol.u, dtype=float)
+        free = sol.warm["z"].size > len(levels)
+        prog = self.arc_program(levels, steps_per_arc, free)
+        use_x0 = x0 is not None
+        xin = np.asarray(x0, dtype=float) if use_x0 else np.zeros(6)
+        g = self.geom
+        worst, scale, arc, cable, frac = switching_margin(
+            sol.warm["z"], sol.warm["lam"], prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix,
+            prog.substeps, prog.alpha_var, float(sol.statics["alpha0"]), g.b, g.r, g.omega0,
+            g.m, g.g, self.u_lower, g.u_max, xin, use_x0)
+        return float(worst), float(scale), int(arc), int(cable), float(frac)
 
     def _solution(self, status: int, it: int, defect: float, dt: float, tf: float,
                   t: np.ndarray, x: np.ndarray, u: np.ndarray, alpha: float,
