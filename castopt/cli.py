@@ -5,6 +5,20 @@ Every command takes ``--json`` (the result as strict JSON on stdout: non-finite 
 its group (``castopt solve --json one_cable`` = ``castopt solve one_cable --json``; ``--set``
 items of both positions are merged). A command that reads no problem file rejects ``--set``.
 
+Output: stdout carries the result only -- compact ``key [unit]: value`` lines (every key with its
+unit; ``-v`` adds the details, see :mod:`castopt.commands._text`) or, with ``--json``, the whole
+result as JSON, whose keys do not change (scripts rely on them). Everything else goes to stderr:
+errors, notes, progress bars and IPOPT's log (whatever is written to ``sys.stdout`` while a
+command runs is sent to stderr). Every command also takes, after the command or its group:
+
+* ``-q``/``--quiet``: no progress bars (``--no-progress``, its old name in ``montecarlo``, is
+  still accepted, with a note). Bars are shown when stderr is a terminal, after a second of
+  work (``CASTOPT_PROGRESS=1`` shows them on any stderr, ``=0`` never); ``--json`` keeps them.
+  See :mod:`castopt.commands._progress`.
+* ``-v``/``--verbose``: IPOPT's iteration log on stderr (print level 5 for ``-v``, one more per
+  extra ``v``) for the solves this process runs, in place of the bars; and the details of the
+  human-readable result. See :mod:`castopt.commands._verbosity`.
+
 Exit codes: 0 success; 2 bad input (a parameter out of range, a problem file of the wrong kind,
 an input file that is missing, unreadable or not a table, an output that cannot be written or
 would be overwritten -- :class:`ParameterError`, :class:`TableError`, :class:`OSError`); 1 a
@@ -21,9 +35,11 @@ worker's connection) stays an error.
 
 Commands live in :mod:`castopt.commands`, one module each, listed in :data:`COMMANDS`; each exposes
 ``register(subparsers, common)`` and sets ``func`` on its parser to a callable
-``func(args)`` returning a dict, ``(dict, exit code)`` or ``(dict, exit code, reason)``. A command
-with sub-commands gives its group parser ``parents=[group_parser()]``; a leaf parser that reads no
-problem file sets ``set_defaults(accepts_set=False)``.
+``func(args)`` returning a dict, ``(dict, exit code)`` or ``(dict, exit code, reason)``, and
+``text`` to ``text(result, verbose) -> dict``, the human-readable form of that result (see
+:func:`human_text`). A command with sub-commands gives its group parser
+``parents=[group_parser()]``; a leaf parser that reads no problem file sets
+``set_defaults(accepts_set=False)``.
 """
 
 from __future__ import annotations
@@ -42,6 +58,8 @@ from typing import Any
 
 import numpy as np
 
+from castopt.commands._text import render
+from castopt.commands._verbosity import solver_output
 from castopt.errors import CastoptError, ParameterError, SolveError, TableError
 
 #: Command modules under castopt.commands, in --help order.
@@ -66,8 +84,20 @@ class ArgumentParser(argparse.ArgumentParser):
         self._negative_number_matcher = _NEGATIVE_NUMBER
 
 
+def _output_options(parser: argparse.ArgumentParser, prefix: str = "") -> None:
+    """``--quiet``/``-q``, ``-v``/``--verbose`` and the hidden ``--no-progress`` (stored under
+    ``prefix + name``: the group-level ones apart from the command's, merged by :func:`main`)."""
+    parser.add_argument("-q", "--quiet", dest=f"{prefix}quiet", action="store_true",
+                        default=False, help="no progress bars on stderr")
+    parser.add_argument("--no-progress", dest=f"{prefix}no_progress", action="store_true",
+                        default=False, help=argparse.SUPPRESS)  # deprecated: --quiet
+    parser.add_argument("-v", "--verbose", dest=f"{prefix}verbose", action="count", default=0,
+                        help="more detail: IPOPT's log on stderr (print level 5, one more per "
+                             "extra v) and the details of the result")
+
+
 def common_parser() -> argparse.ArgumentParser:
-    """Options shared by every command (``--json``, ``--set``)."""
+    """Options shared by every command (``--json``, ``--set``, ``--quiet``, ``-v``)."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     common.add_argument(
@@ -77,15 +107,19 @@ def common_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a problem-file parameter (section.field or field); repeatable",
     )
+    _output_options(common)
     return common
 
 
-#: Destinations of the group-level ``--json``/``--set`` (merged into ``json``/``set`` by main).
-_GROUP_JSON, _GROUP_SET = "group_json", "group_set"
+#: Destinations of the group-level ``--json``/``--set`` (merged into ``json``/``set`` by main);
+#: the group-level output options are stored under ``_GROUP + name``.
+_GROUP_JSON, _GROUP_SET, _GROUP = "group_json", "group_set", "group_"
+_OUTPUT_OPTIONS = ("quiet", "no_progress", "verbose")
 
 
 def group_parser() -> argparse.ArgumentParser:
-    """``--json``/``--set`` for a command group (``solve``, ``lut``, ``simulate``).
+    """``--json``/``--set``/``--quiet``/``-v`` for a command group (``solve``, ``lut``,
+    ``simulate``).
 
     They are stored apart from the sub-command's own, so that the sub-command's defaults do not
     drop them; :func:`main` merges both.
@@ -95,6 +129,7 @@ def group_parser() -> argparse.ArgumentParser:
                        help="print the result as JSON on stdout")
     group.add_argument("--set", dest=_GROUP_SET, action="append", default=[],
                        metavar="KEY=VALUE", help="override a problem-file parameter; repeatable")
+    _output_options(group, prefix=_GROUP)
     return group
 
 
@@ -139,36 +174,39 @@ def _to_jsonable(obj: Any) -> Any:
 
 
 def format_text(result: dict[str, Any], indent: int = 0) -> str:
-    """Plain-text rendering of a result dict (``key: value`` lines)."""
-    lines = []
-    pad = "  " * indent
-    for key, value in result.items():
-        if isinstance(value, dict):
-            lines.append(f"{pad}{key}:")
-            lines.append(format_text(value, indent + 1))
-        elif isinstance(value, list | tuple) and value and isinstance(value[0], dict):
-            lines.append(f"{pad}{key}:")
-            for item in value:
-                lines.append(format_text(item, indent + 1))
-                lines.append("")
-        else:
-            if isinstance(value, float):
-                value = f"{value:.10g}"
-            elif isinstance(value, list | tuple):
-                value = ", ".join(f"{v:.10g}" if isinstance(v, float) else str(v) for v in value)
-            lines.append(f"{pad}{key}: {value}")
-    return "\n".join(lines)
+    """Plain-text rendering of a result dict (``key: value`` lines), see
+    :func:`castopt.commands._text.render`."""
+    return render(result, indent)
+
+
+def human_text(args: argparse.Namespace, result: Any) -> str:
+    """The human-readable output of a command's result: its ``text(result, verbose)`` (compact,
+    units in the keys; ``-v`` adds the details), else every field of the result."""
+    plain = _to_jsonable(result)
+    text = getattr(args, "text", None)
+    if text is not None and isinstance(plain, dict):
+        return format_text(text(plain, bool(getattr(args, "verbose", 0))))
+    return format_text(plain) if isinstance(plain, dict) else str(plain)
 
 
 def _merge_common(args: argparse.Namespace) -> None:
-    """Merge the group-level ``--json``/``--set`` into the command's; validate ``--set``."""
+    """Merge the group-level ``--json``/``--set``/``--quiet``/``-v`` into the command's (the
+    deprecated ``--no-progress`` into ``quiet``, with a note on stderr); validate ``--set``."""
     from castopt.params import parse_overrides
 
     args.json = bool(getattr(args, "json", False) or getattr(args, _GROUP_JSON, False))
     args.set = [*getattr(args, _GROUP_SET, []), *(getattr(args, "set", None) or [])]
-    for name in (_GROUP_JSON, _GROUP_SET):
+    args.verbose = int(getattr(args, "verbose", 0)) + int(getattr(args, _GROUP + "verbose", 0))
+    no_progress = bool(getattr(args, "no_progress", False)
+                       or getattr(args, _GROUP + "no_progress", False))
+    args.quiet = bool(getattr(args, "quiet", False) or getattr(args, _GROUP + "quiet", False)
+                      or no_progress)
+    for name in (_GROUP_JSON, _GROUP_SET, "no_progress",
+                 *(_GROUP + o for o in _OUTPUT_OPTIONS)):
         if hasattr(args, name):
             delattr(args, name)
+    if no_progress:
+        _say("castopt: note: --no-progress is deprecated, use --quiet", sys.stderr)
     parse_overrides(args.set)  # a malformed item is always bad input
     if args.set and not getattr(args, "accepts_set", True):
         raise ParameterError("--set", f"this command reads no problem file, so there is nothing "
@@ -258,7 +296,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     error = sys.stderr
     try:
         _merge_common(args)
-        result, exit_code, reason = _run(args)
+        with solver_output(args):
+            result, exit_code, reason = _run(args)
     except ParameterError as exc:
         _say(f"castopt: error: {exc}", error)
         return 2
@@ -292,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             delivered = _say(json.dumps(_to_jsonable(result), indent=2, allow_nan=False),
                              sys.stdout)
         else:
-            delivered = _say(format_text(_to_jsonable(result)), sys.stdout)
+            delivered = _say(human_text(args, result), sys.stdout)
     if exit_code != 0:
         reason = " ".join(str(reason or _failure_reason(result)).split())
         name = " ".join(str(getattr(args, k)) for k in ("command", "problem", "lut_action",

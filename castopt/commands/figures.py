@@ -11,6 +11,8 @@ import argparse
 import importlib
 import time
 
+from castopt.commands._progress import bar
+from castopt.commands._text import Table
 from castopt.commands._util import output_dir
 from castopt.errors import ParameterError
 from castopt.figures import available
@@ -23,7 +25,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     parser.add_argument("names", nargs="+", metavar="NAME", help="figures to draw, or 'all'")
     parser.add_argument("--out", default="out", help="output directory (default: out)")
     parser.add_argument("--quick", action="store_true", help="coarser grids, for a fast preview")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, text=text)
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -37,11 +39,20 @@ def run(args: argparse.Namespace) -> dict:
     overrides = parse_overrides(args.set)
     out = output_dir(args.out)
     written = {}
-    for name in names:
-        start = time.perf_counter()
-        module = importlib.import_module(f"castopt.figures.{name}")
-        fig = module.make(overrides=overrides, quick=args.quick)
-        path = save_figure(fig, out / f"{name}.png", name=name, overrides=overrides,
-                           quick=args.quick)
-        written[name] = {"path": str(path), "seconds": round(time.perf_counter() - start, 3)}
+    with bar(args, "figures", total=len(names), unit="figure") as progress:
+        for name in names:
+            progress.describe(f"figure {name}")
+            start = time.perf_counter()
+            module = importlib.import_module(f"castopt.figures.{name}")
+            fig = module.make(overrides=overrides, quick=args.quick)
+            path = save_figure(fig, out / f"{name}.png", name=name, overrides=overrides,
+                               quick=args.quick)
+            written[name] = {"path": str(path), "seconds": round(time.perf_counter() - start, 3)}
+            progress.step()
     return {"figures": written}
+
+
+def text(r: dict, verbose: bool = False) -> dict:
+    """The human-readable list of the figures written and the time each took."""
+    return {"figures": Table(("figure", "file", "time [s]"),
+                             [(k, v["path"], v["seconds"]) for k, v in r["figures"].items()])}

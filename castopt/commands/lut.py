@@ -21,7 +21,9 @@ table another process is writing, a table that cannot be sealed) exits 2, see
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
+from typing import Any
 
 from castopt.params import parse_overrides
 
@@ -48,38 +50,38 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
                       help="run on a local Dask cluster of N worker processes (loopback)")
     b.add_argument("--resume", action="store_true", help="finish an interrupted build")
     b.add_argument("--force", action="store_true", help="overwrite an existing table")
-    b.add_argument("--quiet", action="store_true", help="no progress bar")
-    b.set_defaults(func=run_build)
+    b.set_defaults(func=run_build, text=text_build)
 
     i = actions.add_parser("info", help="summarise a table", parents=[common])
     i.add_argument("file", metavar="FILE")
     i.add_argument("--allow-incomplete", action="store_true",
                    help="also summarise an unfinished build")
-    i.set_defaults(func=run_info, accepts_set=False)
+    i.set_defaults(func=run_info, accepts_set=False, text=text_info)
 
     c = actions.add_parser("check", help="verify a table (exit 1 on any problem)",
                            parents=[common])
     c.add_argument("file", metavar="FILE")
     c.add_argument("--strict", action="store_true", help="count failed points as problems")
-    c.set_defaults(func=run_check, accepts_set=False)
+    c.set_defaults(func=run_check, accepts_set=False, text=text_check)
 
     s = actions.add_parser("seal", help="add checksums to a complete version-1 table",
                            parents=[common])
     s.add_argument("file", metavar="FILE")
-    s.set_defaults(func=run_seal, accepts_set=False)
+    s.set_defaults(func=run_seal, accepts_set=False, text=text_seal)
 
 
 def run_build(args: argparse.Namespace) -> dict:
     """Build the table and return the build report."""
+    from castopt.commands._progress import enabled
     from castopt.lut.build import build_table
     from castopt.lut.spec import load_spec
 
     check_out_folder(args.out)
     spec = load_spec(args.spec, parse_overrides(args.set))
+    args.text = functools.partial(text_build, units={a.name: a.unit for a in spec.axes})
     report = build_table(spec, args.out, workers=args.workers,
                          dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
-                         resume=args.resume, force=args.force,
-                         progress=not args.quiet and not args.json)
+                         resume=args.resume, force=args.force, progress=enabled(args))
     out = report.as_dict()
     if out["failed"]:
         print(f"castopt: {out['n_failed']} of {out['n_points']} points failed (stored with "
@@ -117,6 +119,8 @@ def run_check(args: argparse.Namespace) -> tuple[dict, int, str | None]:
 
     input_file(args.file)  # no file to check is bad input (2); a damaged one is a finding (1)
     report = check_table(args.file, strict=args.strict)
+    if report.get("failed"):
+        args.text = functools.partial(text_check, units=_axis_units(args.file))
     if report["ok"]:
         return report, 0, None
     problems = report.get("problems") or ["not ok"]
@@ -132,3 +136,117 @@ def run_seal(args: argparse.Namespace) -> dict:
 
     input_file(args.file)
     return seal_table(args.file, command=default_command())
+
+
+def _axis_units(path: str) -> dict[str, str]:
+    """``{axis: unit}`` of the table at ``path`` (empty when it cannot be read)."""
+    from castopt.errors import TableError
+    from castopt.lut.table import LookupTable
+
+    try:
+        return {a.name: a.unit for a in LookupTable.load(path, allow_incomplete=True).axes}
+    except (TableError, OSError, KeyError, ValueError):
+        return {}
+
+
+def _point(point: dict[str, Any], units: dict[str, str]) -> str:
+    """``x0 = 0 m, v0 = 0 m/s``: a grid point with the units of its axes."""
+    from castopt.commands._text import fmt
+
+    return ", ".join(f"{k} = {fmt(v)}{' ' + units[k] if units.get(k) else ''}"
+                     for k, v in point.items())
+
+
+def _failed(out: dict[str, Any], failed: list[dict[str, Any]], n_failed: int,
+            units: dict[str, str]) -> None:
+    """The failed points of a report as a table (the first few)."""
+    from castopt.commands._text import Table, first
+
+    if failed:
+        shown, note = first(failed, 5 if n_failed > 5 else n_failed)
+        more = f" (first {len(shown)} of {n_failed})" if n_failed > len(shown) else note
+        out[f"failed points, by grid point{more}"] = Table(
+            ("index", "grid point", "status"),
+            [(f["index"], _point(f["point"], units), f["status"]) for f in shown])
+
+
+def text_build(r: dict[str, Any], verbose: bool = False,
+               units: dict[str, str] | None = None) -> dict[str, Any]:
+    """The human-readable build report: the table, its points and the time taken."""
+    out: dict[str, Any] = {"table": r["out"], "complete": r["complete"],
+                           "points": r["n_points"], "solved now": r["solved_points"],
+                           "reused (resumed or unchanged)": r["reused_points"],
+                           "failed points (stored with their status)": r["n_failed"],
+                           "time [s]": r["seconds"],
+                           "rate [points/s]": r["points_per_second"]}
+    _failed(out, r.get("failed") or [], r["n_failed"], units or {})
+    if verbose:
+        out["points done"] = r["n_done"]
+        out["executor"] = r["executor"]
+        out["digest"] = r["digest"]
+        if r.get("discarded"):
+            out["discarded journal files"] = r["discarded"]
+    return out
+
+
+def text_info(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
+    """The human-readable summary of a table: problem, grid, points, when and how made."""
+    from castopt.commands._text import Table
+
+    counts = r.get("status_counts") or {}
+    out: dict[str, Any] = {
+        "path": r["path"], "problem": r["problem"], "complete": r["complete"],
+        "grid": Table(("axis", "points", "from", "to", "unit"),
+                      [(g["axis"], g["n"], g["min"], g["max"], g["unit"] or "-")
+                       for g in r["grid"]]),
+        "points": r["n_points"],
+        "failed points": (f"{r['n_failed']} ("
+                          + ", ".join(f"{k} {v}" for k, v in counts.items() if k != "success")
+                          + ")") if r["n_failed"] else 0,
+        "created": r["created"], "file size [kB]": r["file_bytes"] / 1e3}
+    if verbose:
+        out["spec"] = r["spec"]
+        out["adapter"] = r["adapter"]
+        out["digest"] = r["digest"]
+        out["problem digest"] = r["problem_digest"]
+        out["command"] = r["command"]
+        if r.get("resumed_by"):
+            out["resumed by"] = r["resumed_by"]
+        out["versions"] = {k.removesuffix("_version"): v for k, v in r["versions"].items()}
+        out["fields (shape per point)"] = Table(
+            ("field", "shape", "interpolated"),
+            [(k, "x".join(str(n) for n in v) or "scalar", k in r["interpolated_fields"])
+             for k, v in r["fields"].items()])
+    return out
+
+
+def text_check(r: dict[str, Any], verbose: bool = False,
+               units: dict[str, str] | None = None) -> dict[str, Any]:
+    """The human-readable integrity report: ok or the problems found, and the failed points."""
+    out: dict[str, Any] = {"ok": r["ok"], "path": r["path"]}
+    for key, name in (("problem", "problem"), ("n_points", "points"),
+                      ("n_failed", "failed points")):
+        if key in r:
+            out[name] = r[key]
+    problems = r.get("problems") or []
+    out["problems found"] = "\n".join(problems) if len(problems) > 1 else (
+        problems[0] if problems else "none")
+    _failed(out, r.get("failed") or [], int(r.get("n_failed") or 0), units or {})
+    if verbose and "digest" in r:
+        out["digest"] = r["digest"]
+    return out
+
+
+def text_seal(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
+    """The human-readable seal report: what was done to the table."""
+    out: dict[str, Any] = {"path": r["path"], "action": r["action"],
+                           "schema version": r["schema_version"]}
+    if "from_version" in r:
+        out["from schema version"] = r["from_version"]
+        out["points"] = r["n_points"]
+        out["failed points"] = r["n_failed"]
+        out["checksummed items"] = r["items"]
+        out["file size before, after [kB]"] = [r["bytes_before"] / 1e3, r["bytes_after"] / 1e3]
+    if verbose:
+        out["digest"] = r["digest"]
+    return out

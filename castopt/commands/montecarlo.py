@@ -27,12 +27,12 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument("--out", default=None, help="write montecarlo.md/.json/.png here")
     p.add_argument("--no-oracle", action="store_true",
                    help="skip the oracle (the offline optimal-control solve per trial)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, text=text)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Run the study and return its summary."""
+    from castopt.commands._progress import enabled
     from castopt.commands._util import output_dir
     from castopt.errors import ParameterError
     from castopt.sim.montecarlo import CONTROLLERS, markdown_table, run_montecarlo
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     overrides = parse_overrides(args.set)
     d = output_dir(args.out) if args.out is not None else None  # before hours of trials
     res = run_montecarlo(args.trials, args.seed, args.workers, ctrls, overrides,
-                         progress=not args.no_progress, oracle=not args.no_oracle)
+                         progress=enabled(args), oracle=not args.no_oracle)
     command = " ".join(shlex.quote(a) for a in ["castopt", *sys.argv[1:]])
     table = markdown_table(res)
     import os
@@ -79,4 +79,63 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         out["written"] = [str(d / n) for n in ("montecarlo.md", "montecarlo.json",
                                                "montecarlo.png")]
     out["table"] = table
+    return out
+
+
+#: Groups of trials in the summary, in the order of the table.
+GROUPS = ("all", "static", "moving", "towards", "away", "feasible", "moving_feasible")
+
+
+def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
+    """The human-readable study: the catch rate and miss of each controller; ``verbose`` adds
+    the rates per group of trials, the tension, slack and compute statistics, the oracle's
+    statuses and the run's load."""
+    from castopt.commands._text import Table, scaled, written
+
+    def pct(value: Any) -> Any:
+        return scaled(value, 100.0)
+
+    out: dict[str, Any] = {"trials": r["trials"], "seed": r["seed"], "workers": r["workers"],
+                           "wall time [s]": r["wall_time_s"]}
+    oracle = r["oracle"]
+    if oracle.get("run"):
+        out["feasible (the oracle catches them) [%]"] = pct(r["feasible_fraction"])
+    else:
+        out["feasible (the oracle catches them) [%]"] = "- (oracle not run)"
+    out["controllers' table"] = r["table_source"] or "none (no controller reads one)"
+    rows = []
+    for name, e in r["summary"].items():
+        g = e["groups"]["all"]
+        rows.append((name, f"{g['caught']}/{g['n']}", pct(g["rate"]), pct(g["ci95"]),
+                     scaled(e["miss_m"]["median"], 1e3), scaled(e["miss_m"]["p90"], 1e3)))
+    out["caught within the catch radius"] = Table(
+        ("controller", "caught/trials", "rate [%]", "95 % Wilson interval [%]",
+         "miss median [mm]", "miss p90 [mm]"), rows)
+    if verbose:
+        for name, e in r["summary"].items():
+            groups = e["groups"]
+            out[name] = {
+                "by group": Table(("group", "caught/trials", "rate [%]",
+                                   "95 % Wilson interval [%]"),
+                                  [(k, f"{groups[k]['caught']}/{groups[k]['n']}",
+                                    pct(groups[k]["rate"]), pct(groups[k]["ci95"]))
+                                   for k in GROUPS if k in groups]),
+                "miss p10, median, p90, p99 [mm]": scaled(
+                    [e["miss_m"][k] for k in ("p10", "median", "p90", "p99")], 1e3),
+                "tension total variation median, p90 [N]": [e["tension_tv_N"]["median"],
+                                                           e["tension_tv_N"]["p90"]],
+                "slack events (trials with one)":
+                    f"{e['slack_events']['total']} ({e['slack_events']['trials_with']})",
+                "compute per decision, median of trials [us]": scaled(
+                    e["compute_per_decision_s"]["median_of_trial_medians"], 1e6),
+                "compute per decision, largest p99 [us]": scaled(
+                    e["compute_per_decision_s"]["max_of_trial_p99"], 1e6)}
+        out["oracle"] = {"run": oracle.get("run"), "trials it catches": oracle.get("feasible"),
+                         "caught by a controller, not by the oracle":
+                             oracle.get("caught_by_a_controller_not_by_the_oracle"),
+                         "statuses": ", ".join(f"{k} {v}" for k, v in
+                                               (oracle.get("statuses") or {}).items())}
+        out["load average (1, 5, 15 min)"] = r["load_average"]
+        out["command"] = r["command"]
+    written(r, out)
     return out

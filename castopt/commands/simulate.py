@@ -63,7 +63,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
                         help="measure the target with the vision tracker on rendered frames")
     planar.add_argument("--catch-radius", type=float, default=None,
                         help="catch radius [m] (default steering.catch_radius)")
-    planar.set_defaults(func=run_planar)
+    planar.set_defaults(func=run_planar, text=text_planar)
 
 
 def _check_options(args: argparse.Namespace) -> None:
@@ -89,6 +89,7 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def run_planar(args: argparse.Namespace) -> dict[str, Any]:
     """Simulate one planar cast and return its summary."""
+    from castopt.commands._progress import bar
     from castopt.commands._util import load_problem, output_dir
     from castopt.models.planar_manipulator import PlanarManipulatorParams
     from castopt.online.controllers import make_controller
@@ -115,13 +116,14 @@ def run_planar(args: argparse.Namespace) -> dict[str, Any]:
     motion = TargetMotion((task["target_x"], task["target_y"]), args.target_motion,
                           speed=speed, direction=direction)
     cam = Camera(motion, task["vision_period"], args.delay, args.noise, vision=args.vision)
-    table = None
-    if args.controller in ("variational", "predictive"):
-        from castopt.sim.tables import default_table
+    with bar(args, f"simulate planar ({args.controller})"):
+        table = None
+        if args.controller in ("variational", "predictive"):
+            from castopt.sim.tables import default_table
 
-        table = default_table(v)
-    ctrl = make_controller(args.controller, P, float(v["sim"]["dt"]), v, table=table)
-    res = ClosedLoop(v, ctrl, motion, cam).run()
+            table = default_table(v)
+        ctrl = make_controller(args.controller, P, float(v["sim"]["dt"]), v, table=table)
+        res = ClosedLoop(v, ctrl, motion, cam).run()
     summary = dict(res.summary)
     summary["problem_digest"] = pf.digest()
     summary["decisions_list"] = [
@@ -157,3 +159,90 @@ def run_planar(args: argparse.Namespace) -> dict[str, Any]:
             "decisions", "real_time_factor")
     head = {k: summary[k] for k in keys if k in summary}
     return {**head, **{k: val for k, val in summary.items() if k not in head}}
+
+
+#: How a simulated cast ended (``end`` of the summary).
+ENDS = {"target_height": "the mass came down to the target's height",
+        "ground": "the mass reached the ground",
+        "running": "the flight was still running at its time limit"}
+
+
+def text_planar(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
+    """The human-readable outcome of a cast: caught or not, the miss, the throw and the flight;
+    ``verbose`` adds the throw plan, the tether and the controller's timing."""
+    from castopt.commands._text import Table, scaled, written
+
+    out: dict[str, Any] = {"caught": r["caught"], "miss [mm]": scaled(r["miss"], 1e3)}
+    if not r.get("thrown", True):
+        out["thrown"] = False
+        out["message"] = r.get("message", "")
+        return out
+    out["catch radius [mm]"] = scaled(r["catch_radius"], 1e3)
+    out["controller"] = f"{r['controller']} ({r['controller_status']})"
+    out["target motion"] = r["motion"]
+    out["target start [m]"] = r["target_start"]
+    if r["motion"] == "constant_velocity":
+        out["target speed [m/s]"] = r["target_speed"]
+        out["target direction"] = r["target_direction"]
+    out["throw at [s]"] = r["t_throw"]
+    out["flight time [s]"] = r["flight_time"]
+    out["end"] = ENDS.get(r["end"], r["end"])
+    out["decisions"] = r["decisions"]
+    out["real-time factor (simulated / wall time) [-]"] = r["real_time_factor"]
+    if verbose:
+        throw = r["throw"]
+        state = throw["state"]
+        out["crossing point [m]"] = r["crossing_point"]
+        out["target at the end [m]"] = r["target_at_end"]
+        out["closest approach [mm]"] = scaled(r["min_distance"], 1e3)
+        out["startup (swing) ended at [s]"] = r["t_startup_end"]
+        out["end at [s]"] = r["t_end"]
+        out["braked"] = r["braked"]
+        out["brake at [s]"] = r["t_brake"]
+        out["tether ran out at [s]"] = r["t_tether_out"]
+        out["throw"] = {
+            "aim x [m]": throw["aim_x"],
+            "joints q1, q2 [rad], q3 [m]": state["q"],
+            "joint rates [rad/s, rad/s, m/s]": state["qd"],
+            "end-effector position [m]": state["ee"][:2],
+            "end-effector velocity [m/s]": state["ee"][2:],
+            "tether departure point H [m]": state["H"],
+            "free-flight landing x [m]": throw["landing_point_free_flight"],
+            "free-flight time [s]": throw["free_flight_time"],
+            "reachable landing x [m]": throw["reachable_interval"],
+            "braking plan": (f"{throw['braking_plan']['message']}"
+                             if throw["braking_plan"]["reachable"] else
+                             f"not reachable: {throw['braking_plan']['message']}"),
+            "closest landing to a target moving towards / static / away [mm]": [
+                scaled(throw["best_catch_of_extreme_targets"][k], 1e3)
+                for k in ("towards", "static", "away")]}
+        out["tether"] = {
+            "taut while braked": r["tether_taut"],
+            "smallest force while braked [N]": r["min_brake_force"],
+            "smallest force [N]": r["min_tether_force"],
+            "largest commanded tension [N]": r["max_tension"],
+            "tension total variation [N]": r["tension_total_variation"],
+            "slack events": r["slack_events"],
+            "periods with the tension clipped": r["tension_clipped_periods"],
+            "saturations during the swing": r["f3_saturations_swing"]}
+        out["largest |tau1| [N m]"] = r["max_abs_tau1"]
+        compute = r["decision_compute_s"]
+        out["controller"] = {
+            "name (status)": out["controller"], "table": r["controller_table"],
+            "calls": r["controller_calls"], "time [s]": r["controller_time"],
+            "per decision, median [us]": scaled(compute["median"], 1e6),
+            "per decision, p99 [us]": scaled(compute["p99"], 1e6),
+            "non-finite holds": r["nan_holds"]}
+        out["simulated time [s]"] = r["simulated_time"]
+        out["wall time [s]"] = r["wall_time"]
+        out["CPU time [s]"] = r["cpu_time"]
+        out["throw analysis time [s]"] = r["throw_analysis_time"]
+        out["real-time factor (simulated / CPU time) [-]"] = r["real_time_factor_cpu"]
+        decisions = r.get("decisions_list") or []
+        if decisions:
+            out["decision log"] = Table(
+                ("t [s]", "measured target [m]", "tension [N]", "status"),
+                [(d["t"], d["target"], d["tension"], d["status"]) for d in decisions])
+        out["problem digest"] = r["problem_digest"]
+    written(r, out)
+    return out

@@ -1,7 +1,9 @@
 """``castopt solve PROBLEM …``: solve one instance of a problem.
 
 Each problem has an adapter module ``castopt.commands.solve_<problem>`` exposing ``HELP``
-(one line), ``add_arguments(parser)`` and ``run(args) -> dict``; they are discovered here.
+(one line), ``add_arguments(parser)``, ``run(args) -> dict`` and ``text(result, verbose) ->
+dict`` (the human-readable output, see :mod:`castopt.commands._text`); they are discovered
+here.
 """
 
 from __future__ import annotations
@@ -34,4 +36,4 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     for name, module in adapters().items():
         p = problems.add_parser(name, help=module.HELP, parents=[common])
         module.add_arguments(p)
-        p.set_defaults(func=module.run)
+        p.set_defaults(func=module.run, text=getattr(module, "text", None))

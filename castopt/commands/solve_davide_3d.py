@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from castopt.commands._progress import Bar, bar
+from castopt.commands._text import Table, written
 from castopt.commands._util import check_option, check_range, failure_reason, load_problem
 from castopt.params import parse_overrides
 
@@ -23,6 +25,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="optimise alpha0 globally (default when no angle is given)")
 
 
+def _planned_solves(solver: Any, fixed: bool) -> int:
+    """Solves of a run at most: a fixed angle, one grid solve and the refinement; else the sweep
+    (each angle from a simulated flight, then warm-started from its neighbours twice round the
+    circle in both directions), the local solves and the refinement."""
+    if fixed:
+        return 2
+    m = solver.settings.sweep_points
+    return m + 2 * (2 * m - 1) + solver.settings.local_starts + 1
+
+
+def _count_solves(solver: Any, progress: Bar, fixed: bool) -> None:
+    """Advance ``progress`` with each solve of ``solver`` (its methods wrapped on the instance),
+    naming the stage and the best tf so far; a stage that needed fewer solves than planned
+    (angles in the platform plane, neighbours that did not converge, fewer sweep minima) is
+    counted as done when the next one starts."""
+    if not progress.shown:
+        return
+    settings = solver.settings
+    sweep_end = 1 if fixed else settings.sweep_points + 2 * (2 * settings.sweep_points - 1)
+    best = [float("inf")]
+
+    def note(stage: str) -> str:
+        return stage + (f", best tf {best[0]:.5g} s" if best[0] < float("inf") else "")
+
+    def counted(method: Any, stage: str, start: int = 0) -> Any:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            progress.advance_to(start, note(stage))
+            out = method(*args, **kwargs)
+            sol = out[0] if isinstance(out, tuple) else out
+            if getattr(sol, "success", False):
+                best[0] = min(best[0], float(sol.tf))
+            progress.step(1, note(stage))
+            return out
+        return wrapper
+
+    solver.solve_fixed = counted(solver.solve_fixed, "grid solve" if fixed else "sweep")
+    solver.solve_free = counted(solver.solve_free, "local solves (angle free)", sweep_end)
+    solver.refine = counted(solver.refine, "bang-bang refinement",
+                            sweep_end + (0 if fixed else settings.local_starts))
+
+
 def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str, Any], int, str]:
     """Solve one instance; return the result (``status`` says if it succeeded) and exit code."""
     import numpy as np
@@ -36,12 +79,15 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     target = np.asarray(args.target if args.target is not None
                         else pf.values["targets"]["default"], dtype=float)
     solver = DavideMinTime.from_file(pf)
-    if args.throw_angle is not None:
-        res = solver.solve_at(target, args.throw_angle)
-        mode = "fixed"
-    else:
-        res = solver.optimise(target)
-        mode = "optimised"
+    fixed = args.throw_angle is not None
+    with bar(args, "davide_3d", total=_planned_solves(solver, fixed), unit="solve") as progress:
+        _count_solves(solver, progress, fixed)
+        if fixed:
+            res = solver.solve_at(target, args.throw_angle)
+            mode = "fixed"
+        else:
+            res = solver.optimise(target)
+            mode = "optimised"
     out: dict[str, Any] = {"problem": pf.name, "digest": pf.digest(), "target": target.tolist(),
                            "throw_angle_mode": mode, "model": pf.values["model"]}
     out.update(res.summary())
@@ -57,3 +103,49 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     # DavideMinTime's messages say which stage failed and why; a bare one gets the status's cause
     return out, 1, failure_reason(res.status, f"at target {target.tolist()}", res.message,
                                   add_cause=not res.message)
+
+
+def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
+    """The human-readable result: status, tf, the throwing angle and the switching structure;
+    ``verbose`` adds the model, the checks, the arcs, the sweep and the local solves."""
+    out: dict[str, Any] = {"status": r["status"], "tf [s]": r["tf"]}
+    if r.get("message"):
+        out["message"] = r["message"]
+    out["target [m]"] = r["target"]
+    out[f"throw angle alpha0 [rad] ({r['throw_angle_mode']})"] = r["throw_angle"]
+    out["alpha0 - bearing of the target [rad]"] = r["throw_angle_relative"]
+    arcs = r.get("arcs") or []
+    switches = r.get("switching_times") or {}
+    out["bang-bang arcs"] = len(arcs)
+    if switches:
+        out[f"switches of {', '.join(switches)}"] = [len(ts) for ts in switches.values()]
+    if verbose:
+        from castopt.models.davide_ocp import SCHEMA
+
+        fields = SCHEMA.sections["model"]
+        out["model (problem-file values)"] = {
+            f"model.{k} [{fields[k].unit}]" if k in fields and fields[k].unit else f"model.{k}":
+            v for k, v in r["model"].items()}
+        out["grid solution tf [s]"] = r["grid_tf"]
+        out["grid solution status"] = r["grid_status"]
+        out["end-state error of the re-integration [m, m/s]"] = r["defect"]
+        if arcs:
+            out["arcs"] = Table(("u [N]", "from [s]", "to [s]"),
+                                [(a["u"], a["t_start"], a["t_end"]) for a in arcs])
+        for name, ts in switches.items():
+            out[f"switching times of {name} [s]"] = ts
+        sweep = r.get("sweep")
+        if sweep:
+            out["sweep over the throw angle"] = Table(
+                ("alpha0 - bearing [rad]", "tf [s]", "status"),
+                list(zip(sweep["alpha0_relative"], sweep["tf"], sweep["status"], strict=True)))
+        if r.get("local_solves"):
+            out["local solves from the sweep's minima (angle free)"] = Table(
+                ("from alpha0 [rad]", "from tf [s]", "status", "tf [s]", "alpha0 [rad]"),
+                [(c["start_alpha0"], c["start_tf"], c["status"], c["tf"], c["alpha0"])
+                 for c in r["local_solves"]])
+        out["problem digest"] = r["digest"]
+    written(r, out)
+    return out
+
+

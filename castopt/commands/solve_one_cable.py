@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from castopt.commands._progress import bar
+from castopt.commands._text import Table, written
 from castopt.commands._util import check_option, failure_reason, load_problem
 from castopt.params import parse_overrides
 
@@ -46,7 +48,8 @@ def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int,
                 "unreachable", f"for x0={x0}, v0={v0}, xt={xt}",
                 f"the minimum time (Pontryagin, closed form) is {exact:.6g} s, beyond "
                 f"solver.tf_max = {model.tf_max} s; nothing was solved", add_cause=False)
-        sol = model.numeric(x0, v0, xt)
+        with bar(args, "one_cable: multiple shooting and refinement"):
+            sol = model.numeric(x0, v0, xt)
         out.update(status=sol.status.value, tf=sol.tf,
                    grid_tf=sol.grid.tf, grid_status=sol.grid.status.value,
                    iterations=sol.grid.iterations + sol.refined.iterations,
@@ -66,4 +69,39 @@ def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int,
             f"the fastest solution found crosses x = 0 {len(sol.crossing_times)} times, the "
             f"most solver.crossings_limit = {model.crossings_limit} lets the search try; one "
             "with more crossings may be faster", add_cause=False)
+    return out
+
+
+def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
+    """The human-readable result: time, start, target and switching structure; ``verbose``
+    adds the model, the solver's stages and the arcs."""
+    out: dict[str, Any] = {"status": r["status"], "tf [s]": r["tf"]}
+    if r.get("message"):
+        out["message"] = r["message"]
+    out.update({"x0 [m]": r["x0"], "v0 [m/s]": r["v0"], "xt [m]": r["xt"]})
+    if "switching_times" in r:
+        out["switching times [s]"] = r["switching_times"]
+        out["crossings of x = 0 [s]"] = r["crossing_times"]
+    if verbose:
+        out["method"] = {"analytic": "analytic (Pontryagin, closed form)",
+                         "numeric": "numeric (multiple shooting, then switching-time "
+                                    "refinement)"}.get(r["method"], r["method"])
+        out["m [kg]"] = r["m"]
+        out["u_max [N]"] = r["u_max"]
+        if "grid_tf" in r:
+            out["grid solution tf [s]"] = r["grid_tf"]
+            out["grid solution status"] = r["grid_status"]
+            out["IPOPT iterations (grid + refinement)"] = r["iterations"]
+        if r.get("arcs"):
+            out["arcs"] = Table(("u [N]", "from [s]", "to [s]", "side of x = 0"),
+                                [(a["u"], a["t_start"], a["t_end"],
+                                  "x > 0" if a["side"] > 0 else "x < 0") for a in r["arcs"]])
+        if r.get("candidates"):
+            # the search over the number of crossings of x = 0: the tf of a failed candidate
+            # is where its solver stopped (e.g. solver.tf_max), not a solution
+            out["search over the number of crossings of x = 0"] = Table(
+                ("crossings", "last stage", "status", "tf [s]"),
+                [(int(k), c["stage"], c["status"], c["tf"] if c["status"] == "success" else None)
+                 for k, c in sorted(r["candidates"].items(), key=lambda kv: int(kv[0]))])
+    written(r, out)
     return out

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from castopt.commands._progress import bar
+from castopt.commands._text import scaled, written
 from castopt.commands._util import check_option, failure_reason, load_problem
 from castopt.params import parse_overrides
 
@@ -52,7 +54,8 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     if ty is None:
         ty = pf.values["model"]["y_ground"]
     steering = PlanarSteering.from_file(pf)
-    result = steering.solve((tx, ty), form=args.form)
+    with bar(args, f"planar_steering ({args.form} tension)"):
+        result = steering.solve((tx, ty), form=args.form)
     out: dict[str, Any] = {"problem": pf.name, "u_max_N": steering.u_max,
                            "throw_state": steering.xi0.tolist(),
                            "departure_point_H": steering.H.tolist(), **result.as_dict()}
@@ -63,4 +66,53 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     return out, 0
 
 
-__all__ = ["HELP", "add_arguments", "run"]
+def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
+    """The human-readable result: status, target, miss, tf and the tension; ``verbose`` adds
+    the throw, the check of the tether regime and the NLP."""
+    out: dict[str, Any] = {"status": r["status"]}
+    if r.get("message"):
+        out["message"] = r["message"]
+    out["target [m]"] = r["target"]
+    if "closest_reachable_point" in r:
+        out["closest reachable point [m]"] = r["closest_reachable_point"]
+    else:
+        out["terminal point [m]"] = r["terminal_point"]
+    out["miss [mm]"] = scaled(r["miss_m"], 1e3)
+    out["tf [s]"] = r["tf_s"]
+    tension = r["tension_N"]
+    if isinstance(tension, list):  # general form: one tension per shooting interval
+        finite = [u for u in tension if u is not None]
+        out["tension range [N]"] = [min(finite), max(finite)] if finite else None
+        out["tension intervals"] = len(tension)
+    else:
+        out["tension [N]"] = tension
+    if verbose:
+        out["form"] = r["form"]
+        if isinstance(tension, list):
+            out["tension per interval [N]"] = tension
+        out["u_max [N]"] = r["u_max_N"]
+        out["throw position [m]"] = r["throw_state"][:2]
+        out["throw velocity [m/s]"] = r["throw_state"][2:]
+        out["tether departure point H [m]"] = r["departure_point_H"]
+        out["re-simulated miss [mm]"] = scaled(r["resimulated_miss_m"], 1e3)
+        reg = r["regime"]
+        out["tether regime (re-simulated flight)"] = {
+            "valid": reg["valid"], "reason": reg["reason"], "message": reg["message"],
+            "first violation at [s]": reg["t"], "slowest pay-out [m/s]": reg["min_rdot"],
+            "largest slack [mm]": scaled(reg["max_slack"], 1e3)}
+        nlp = r["nlp"]
+        out["NLP"] = {"IPOPT status": nlp["return_status"],
+                      "IPOPT iterations": nlp["iterations"],
+                      "wall time [s]": nlp["wall_time_s"],
+                      "largest constraint violation [-]": nlp["max_violation"],
+                      "polished (path constraints dropped, then checked)": r.get("polished")}
+        if "kernel" in r:
+            k = r["kernel"]
+            out["one-variable kernel (the NLP's start)"] = {
+                "tension [N]": k["tension_N"], "miss [mm]": scaled(k["miss_m"], 1e3),
+                "tf [s]": k["tf_s"], "end": k["end"]}
+    written(r, out)
+    return out
+
+
+__all__ = ["HELP", "add_arguments", "run", "text"]
