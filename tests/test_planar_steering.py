@@ -149,5 +149,5 @@ def test_cli_prints_and_sets_the_exit_code(capsys):
     assert main(["solve", "planar_steering", "--target", "2.8"]) == 1
     cap = capsys.readouterr()
     assert "unreachable" in cap.err and "closest reachable point" in cap.err
-    assert "closest_reachable_point" in cap.out
+    assert "closest reachable point [m]:" in cap.out  # the human output, with its unit
     assert main(["solve", "planar_steering", "--target", "1.7,-1"]) == 2

@@ -24,7 +24,8 @@ from typing import Any
 
 #: Seconds of work before a bar appears.
 DELAY = 1.0
-#: Seconds between redraws of a bar while its work computes.
+#: Seconds between redraws of a bar (at most one per step, and one per this interval while a
+#: step computes).
 REFRESH = 0.5
 #: Environment variable overriding the terminal test: ``1`` shows bars on any stderr, ``0``
 #: never.
@@ -79,9 +80,12 @@ class Bar:
         return int(self._tqdm.n)
 
     def _redraw(self) -> None:
-        while not self._stop.wait(REFRESH):
+        while not self._stop.wait(max(REFRESH, 0.05)):
             if time.monotonic() - self._start >= DELAY:
-                self._tqdm.refresh()
+                try:
+                    self._tqdm.refresh()
+                except (OSError, ValueError):  # stderr closed or its reader gone: the
+                    return  # command's own next write reports it (see castopt.cli)
 
     def step(self, n: int = 1, note: str | None = None) -> None:
         """``n`` more steps done; ``note`` (e.g. the stage or the best value so far) is shown

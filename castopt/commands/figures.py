@@ -53,6 +53,14 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def text(r: dict, verbose: bool = False) -> dict:
-    """The human-readable list of the figures written and the time each took."""
-    return {"figures": Table(("figure", "file", "time [s]"),
-                             [(k, v["path"], v["seconds"]) for k, v in r["figures"].items()])}
+    """The human-readable list of the figures written and the time each took; ``verbose`` adds
+    each figure's sidecar (the command and parameters that made it)."""
+    from pathlib import Path
+
+    figures = r["figures"]
+    out: dict = {"figures": Table(("figure", "file", "time [s]"),
+                                  [(k, v["path"], v["seconds"]) for k, v in figures.items()])}
+    if verbose:
+        out["sidecars (command, parameters, version)"] = [
+            str(Path(v["path"]).with_suffix(".json")) for v in figures.values()]
+    return out

@@ -135,7 +135,7 @@ def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
                              oracle.get("caught_by_a_controller_not_by_the_oracle"),
                          "statuses": ", ".join(f"{k} {v}" for k, v in
                                                (oracle.get("statuses") or {}).items())}
-        out["load average (1, 5, 15 min)"] = r["load_average"]
+        out["load average over 1, 5, 15 min [processes]"] = r["load_average"]
         out["command"] = r["command"]
     written(r, out)
     return out
