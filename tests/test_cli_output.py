@@ -233,15 +233,17 @@ def test_no_progress_on_a_stderr_that_is_not_a_terminal(capsys, tmp_path, progre
 
 
 def test_bar_without_steps_keeps_time_and_disabled_bar_is_silent(capsys, monkeypatch):
-    monkeypatch.setattr(_progress, "DELAY", 0.0)
+    monkeypatch.setattr(_progress, "DELAY", 0.1)
     monkeypatch.setattr(_progress, "REFRESH", 0.05)
     import time
 
     with _progress.Bar(True, "working") as b:
-        time.sleep(0.3)  # no step: the redraw thread keeps the elapsed time on screen
+        time.sleep(0.4)  # no step: the redraw thread keeps the elapsed time on screen
         assert b.shown
     err = capsys.readouterr().err
     assert err.count("working: 00:00") >= 3
+    # cleared when the work ends, so the result does not start on the bar's line
+    assert err.endswith("\r") and err.rsplit("\r", 2)[-2].strip() == ""
     with _progress.Bar(False, "silent", total=3) as b:
         b.step(note="x")
         b.advance_to(3)

@@ -19,7 +19,6 @@ import argparse
 import os
 import sys
 import threading
-import time
 from typing import Any
 
 #: Seconds of work before a bar appears.
@@ -59,12 +58,11 @@ class Bar:
 
         fmt = None if total is not None else "{desc}: {elapsed}{postfix}"
         self._tqdm = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=not show,
-                          leave=False, dynamic_ncols=True, mininterval=REFRESH, delay=DELAY,
-                          bar_format=fmt)
+                          leave=False, dynamic_ncols=True, mininterval=REFRESH, miniters=0,
+                          delay=DELAY, bar_format=fmt)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         if show:
-            self._start = time.monotonic()
             self._thread = threading.Thread(target=self._redraw, name="castopt-progress",
                                             daemon=True)
             self._thread.start()
@@ -80,12 +78,13 @@ class Bar:
         return int(self._tqdm.n)
 
     def _redraw(self) -> None:
+        # update(0) redraws as a step would (after DELAY, at most every REFRESH s; miniters=0
+        # lets it through without a step), so tqdm knows the bar is on screen and clears it
         while not self._stop.wait(max(REFRESH, 0.05)):
-            if time.monotonic() - self._start >= DELAY:
-                try:
-                    self._tqdm.refresh()
-                except (OSError, ValueError):  # stderr closed or its reader gone: the
-                    return  # command's own next write reports it (see castopt.cli)
+            try:
+                self._tqdm.update(0)
+            except (OSError, ValueError):  # stderr closed or its reader gone: the command's
+                return  # own next write reports it (see castopt.cli)
 
     def step(self, n: int = 1, note: str | None = None) -> None:
         """``n`` more steps done; ``note`` (e.g. the stage or the best value so far) is shown
