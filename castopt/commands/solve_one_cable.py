@@ -75,7 +75,11 @@ def run(args: argparse.Namespace) -> dict[str, Any] | tuple[dict[str, Any], int,
 def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
     """The human-readable result: time, start, target and switching structure; ``verbose``
     adds the model, the solver's stages and the arcs."""
-    out: dict[str, Any] = {"status": r["status"], "tf [s]": r["tf"]}
+    out: dict[str, Any] = {"status": r["status"]}
+    if r["status"] == "unreachable":  # nothing was solved: the closed form's time
+        out["tf, closed form (beyond solver.tf_max) [s]"] = r["tf"]
+    else:
+        out["tf [s]"] = r["tf"]
     if r.get("message"):
         out["message"] = r["message"]
     out.update({"x0 [m]": r["x0"], "v0 [m/s]": r["v0"], "xt [m]": r["xt"]})
