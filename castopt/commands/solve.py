@@ -1,7 +1,9 @@
 """``castopt solve PROBLEM …``: solve one instance of a problem.
 
 Each problem has an adapter module ``castopt.commands.solve_<problem>`` exposing ``HELP``
-(one line), ``add_arguments(parser)`` and ``run(args) -> dict``; they are discovered here.
+(one line), ``add_arguments(parser)``, ``run(args) -> dict`` and ``text(result, verbose) ->
+dict`` (the human-readable output, see :mod:`castopt.commands._text`); they are discovered
+here.
 
 Every problem takes ``--out DIR``: the folder is checked (created, writable) before anything is
 computed (:func:`out_dir`), and after the solve :func:`write_outputs` writes into it
@@ -49,7 +51,7 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
         p.add_argument("--out", default=None, metavar="DIR",
                        help=f"write {name}.h5 (the solution), {name}.json (the result) and "
                             f"{name}.png (its plot) into DIR")
-        p.set_defaults(func=module.run)
+        p.set_defaults(func=module.run, text=getattr(module, "text", None))
 
 
 def out_dir(args: argparse.Namespace) -> Path | None:
