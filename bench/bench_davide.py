@@ -5,8 +5,11 @@ rest at the target, ``0 <= u_i <= u_max``), all with multiple shooting, N = 40 i
 step per interval, the same IPOPT settings (``expand``, tol) and the same first guess (a simulated
 flight):
 
-* castopt: ``DavideMinTime.nlp`` built once, the target an NLP parameter, each target
-  warm-started (primal and dual) from its neighbour's solution;
+* castopt (``method = "sqp"``, the default): ``DavideMinTime.solve_fixed`` warm-started from
+  its neighbour's solution by the active-set SQP of :mod:`castopt.models.davide_sqp` (the same
+  NLP with the states eliminated; its bang-bang tensions end exactly on their bounds);
+* castopt (``method = "ipopt"``): ``DavideMinTime.nlp`` built once, the target an NLP
+  parameter, each target warm-started (primal and dual) from its neighbour's solution;
 * rockit rebuilt: a new ``rockit.Ocp`` per target, as a script written per target would do, with
   the previous target's solution as its initial trajectory;
 * rockit parametric: one ``rockit.Ocp`` with ``ocp.parameter`` for the target, ``set_value`` and
@@ -14,7 +17,9 @@ flight):
   target;
 * the expert raw ``casadi.nlpsol`` over SX (:class:`baselines.DavideExpert`), built once, the
   target a parameter, each target warm-started from the previous solution: primal and dual, or
-  primal only;
+  primal only; and primal-dual at ``tol = 1e-12`` (the accuracy reference: IPOPT at the
+  benchmark's ``tol`` stops with the tensions about 1e-6 N inside their bounds, which leaves its
+  ``tf`` about 1e-8 s above the NLP's optimum);
 * rockit's fast path: one ``rockit.Ocp`` exported once with ``ocp.to_function`` (inputs: target
   and the previous solution as initial trajectory), with IPOPT, and with FATROP (time scale as a
   state).
@@ -111,7 +116,8 @@ def main(quick: bool = False) -> None:
     load0 = load_note()
     geom = DavideGeometry(g=0.0)
     tol = 1e-9
-    solver = DavideMinTime(geom, SolverSettings(N=N, substeps=1, tol=tol))
+    solver = DavideMinTime(geom, SolverSettings(N=N, substeps=1, tol=tol, method="sqp"))
+    solver_ip = DavideMinTime(geom, SolverSettings(N=N, substeps=1, tol=tol, method="ipopt"))
     tg = targets(n)
     attach = solver.attachments(ALPHA0)
 
@@ -123,6 +129,8 @@ def main(quick: bool = False) -> None:
     nlp.built.solver(warm=False)
     nlp.built.solver(warm=True)
     build_castopt = time.perf_counter() - t0
+    solver_ip.nlp.built.solver(warm=False)
+    solver_ip.nlp.built.solver(warm=True)
     seed = solver.simulate_seed(tg[0], ALPHA0)
     w0 = nlp.initial_guess(np.asarray(tg[0]), seed)
     T, X, U, _ = nlp.layout.split(w0)
@@ -133,6 +141,8 @@ def main(quick: bool = False) -> None:
     expert = DavideExpert(x0, attach, geom.m, geom.g, geom.u_max, N, tol, (1e-3, st.tf_max),
                           max_iter=st.max_iter)
     build_expert = time.perf_counter() - t0
+    tight = DavideExpert(x0, attach, geom.m, geom.g, geom.u_max, N, 1e-12, (1e-3, st.tf_max),
+                         max_iter=st.max_iter)
     w_first = expert.pack(first_guess["tf"], first_guess["x"], first_guess["u"])
     fns, fn_results = {}, {}
     for method in ("ipopt", "fatrop"):
@@ -148,34 +158,41 @@ def main(quick: bool = False) -> None:
                               "build_s": time.perf_counter() - t0}
 
     c_tf, c_time, c_it, c_status = [], [], [], []
+    i_tf, i_time, i_it, i_status = [], [], [], []
+    c_msg: list[str] = []
 
-    def castopt_chain():
+    def castopt_chain(sv, tfs, times, its, stats, msgs=None):
         prev, sd = None, seed
         for k in range(n):
             t0 = time.perf_counter()
-            sol = (solver.solve_fixed(tg[k], ALPHA0, guess=sd) if prev is None
-                   else solver.solve_fixed(tg[k], ALPHA0, warm=prev))
-            c_time.append(time.perf_counter() - t0)
-            c_tf.append(sol.tf)
-            c_it.append(sol.iterations)
-            c_status.append(sol.status.value)
+            sol = (sv.solve_fixed(tg[k], ALPHA0, guess=sd) if prev is None
+                   else sv.solve_fixed(tg[k], ALPHA0, warm=prev))
+            times.append(time.perf_counter() - t0)
+            tfs.append(sol.tf)
+            its.append(sol.iterations)
+            stats.append(sol.status.value)
+            if msgs is not None:
+                msgs.append(sol.message)
             prev = sol if sol.success else None
             if prev is None and k + 1 < n:
-                sd = solver.simulate_seed(tg[k + 1], ALPHA0)
+                sd = sv.simulate_seed(tg[k + 1], ALPHA0)
             yield
 
     chains = {True: ([], [], [], []), False: ([], [], [], [])}
 
-    def expert_chain(dual: bool):
+    chains["tight"] = ([], [], [], [])
+
+    def expert_chain(dual: bool | str):
         tfs, times, its, oks = chains[dual]
+        ex = tight if dual == "tight" else expert
         prev = None
         for k in range(n):
             if prev is None:
-                r = expert.solve(tg[k], w_first)
+                r = ex.solve(tg[k], w_first)
             elif dual:
-                r = expert.solve(tg[k], prev.w, prev.lam_x, prev.lam_g)
+                r = ex.solve(tg[k], prev.w, prev.lam_x, prev.lam_g)
             else:
-                r = expert.solve(tg[k], prev.w)
+                r = ex.solve(tg[k], prev.w)
             tfs.append(r.value if r.success else math.nan)
             times.append(r.seconds)
             its.append(r.iterations)
@@ -195,13 +212,16 @@ def main(quick: bool = False) -> None:
                 g_tf, g_x, g_u = tf_k, Xk, Uk
             yield
 
-    running = [castopt_chain(), expert_chain(True), expert_chain(False)] + \
+    running = [castopt_chain(solver, c_tf, c_time, c_it, c_status, c_msg),
+               castopt_chain(solver_ip, i_tf, i_time, i_it, i_status), expert_chain(True),
+               expert_chain(False), expert_chain("tight")] + \
         [fn_chain(m) for m in fns]
     for _ in range(n):
         for chain in running:
             next(chain)
     e_tf, e_time, e_it, e_ok = chains[True]
     ep_tf, ep_time, ep_it, ep_ok = chains[False]
+    t_tf, t_time, t_it, t_ok = chains["tight"]
 
     def rockit_chain(problem_for):
         """Solve the targets in order, each warm-started from the last success; the time of
@@ -237,15 +257,19 @@ def main(quick: bool = False) -> None:
 
     p_tf, p_time, p_it = rockit_chain(parametric)
 
-    CAST = "castopt DavideMinTime.solve_fixed chain (primal-dual warm)"
+    CAST = "castopt DavideMinTime.solve_fixed chain, active-set SQP (method sqp)"
+    CIP = "castopt DavideMinTime.solve_fixed chain, IPOPT primal-dual warm (method ipopt)"
     EXP = "expert raw nlpsol (SX, target parameter), primal-dual warm"
+    TIGHT = "expert raw nlpsol, primal-dual warm, tol 1e-12 (accuracy reference)"
     EXPP = "expert raw nlpsol, primal warm only"
     FN = "rockit ocp.to_function (IPOPT), previous solution as guess"
     FAT = "rockit ocp.to_function (FATROP, time-scale state), previous solution as guess"
     PAR = "rockit parametric Ocp, set_value + set_initial + solve"
     REB = "rockit Ocp rebuilt per target"
     per = {CAST: (c_tf, c_time, [s == "success" for s in c_status]),
+           CIP: (i_tf, i_time, [s == "success" for s in i_status]),
            EXP: (e_tf, e_time, e_ok), EXPP: (ep_tf, ep_time, ep_ok),
+           TIGHT: (t_tf, t_time, t_ok),
            PAR: (p_tf, p_time, [math.isfinite(t) for t in p_tf]),
            REB: (r_tf, r_time, [math.isfinite(t) for t in r_tf])}
     for key, method in ((FN, "ipopt"), (FAT, "fatrop")):
@@ -254,11 +278,14 @@ def main(quick: bool = False) -> None:
             per[key] = (fr["tf"], fr["time"], fr["ok"])
     # the summary: the warm-started targets 1..n-1 (target 0 is a cold solve for every way)
     ways = {k: {"seconds": list(v[1][1:]), "ok": list(v[2][1:])} for k, v in per.items()}
-    baselines = [k for k in per if k != CAST]
+    baselines = [k for k in per if k not in (CAST, CIP)]
     best = strongest(ways, baselines)
     med = {k: float(np.median(w["seconds"])) for k, w in ways.items()}
     ratio_best = med[best] / med[CAST]
     ratio_expert = med[EXP] / med[CAST]
+    ratio_tight = med[TIGHT] / med[CAST]
+    ratio_ipopt = med[CIP] / med[CAST]
+    fallbacks = sum(1 for m in c_msg[1:] if "solved by IPOPT" in m)
     ratio_fn = med[FN] / med[CAST] if FN in med else math.nan
     c_arr = np.array(c_tf, dtype=float)
     dev = {k: float(np.nanmax(np.abs(np.array(v[0], dtype=float) - c_arr)))
@@ -279,10 +306,15 @@ def main(quick: bool = False) -> None:
         "strongest_baseline": best,
         "strongest_over_castopt_median": ratio_best,
         "expert_over_castopt_median": ratio_expert,
+        "expert_tight_over_castopt_median": ratio_tight,
+        "castopt_ipopt_over_castopt_sqp_median": ratio_ipopt,
+        "sqp_fallbacks_to_ipopt": fallbacks,
         "rockit_function_over_castopt_median": ratio_fn,
         "max_tf_deviation_from_castopt_s": dev,
         "successes": {k: count_successes(v[2]) for k, v in per.items()},
-        "iterations_median": {"castopt": float(np.median(c_it[1:])),
+        "iterations_median": {"castopt_sqp_newton": float(np.median(c_it[1:])),
+                              "castopt_ipopt": float(np.median(i_it[1:])),
+                              "expert_tight": float(np.median(t_it[1:])),
                               "expert_primal_dual": float(np.median(e_it[1:])),
                               "expert_primal": float(np.median(ep_it[1:])),
                               "rockit_parametric": float(np.median(p_it[1:])),
@@ -308,9 +340,13 @@ solver at its
 first, cold, solve) except for "rebuilt", whose build is in its time.
 Strongest baseline (fastest warm median among those solving every target): **{best}**; its
 median is {ratio_best:.3g} x castopt's (above 1: castopt faster). Expert primal-dual / castopt
-= {ratio_expert:.3g}; rockit to_function (IPOPT) / castopt = {ratio_fn:.3g}. Largest |tf -
-castopt's tf| [s]: {", ".join(f"{k}: {v:.1e}" for k, v in dev.items())}. Median IPOPT
-iterations (warm targets) castopt {np.median(c_it[1:]):.0f}, expert primal-dual
+= {ratio_expert:.3g}; expert at tol 1e-12 / castopt = {ratio_tight:.3g}; castopt's own IPOPT
+path / its SQP = {ratio_ipopt:.3g}; rockit to_function (IPOPT) / castopt = {ratio_fn:.3g}. The
+SQP fell back to IPOPT on {fallbacks} of the {n - 1} warm targets. Largest |tf - castopt's tf|
+[s]: {", ".join(f"{k}: {v:.1e}" for k, v in dev.items())}: the SQP's tf equals the tol-1e-12
+IPOPT optimum; IPOPT at tol {tol:g} stops with its tf above it (its tensions a little inside
+their bounds). Median iterations (warm targets): castopt SQP {np.median(c_it[1:]):.0f} Newton
+steps, castopt IPOPT {np.median(i_it[1:]):.0f}, expert primal-dual
 {np.median(e_it[1:]):.0f}, expert primal only {np.median(ep_it[1:]):.0f}, rockit parametric
 {np.median(p_it[1:]):.0f}. {fat_note}
 The rockit parametric time includes `set_value`/`set_initial` and rockit's per-solve

@@ -62,7 +62,7 @@ def fake_reproduce(monkeypatch):
     from castopt.reproduce.claim import Claim
     from castopt.reproduce.run import ReproductionReport
 
-    def run(out, quick=False, progress=None):
+    def run(out, quick=False, progress=None, command=None):
         progress("figure fig7")
         progress("claim one_cable_bang_bang")
         claim = Claim("bang-bang controls", "bang-bang", "6 of 6 bang-bang", True, "measured",

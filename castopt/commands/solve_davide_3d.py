@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import time
 from typing import Any
 
 from castopt.commands._progress import Bar, bar
@@ -27,7 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--throw-angle", type=float, metavar="A",
                        help="fixed absolute throwing angle alpha0 [rad]")
     group.add_argument("--optimise-throw-angle", action="store_true",
-                       help="optimise alpha0 globally (default when no angle is given)")
+                       help="optimise alpha0 globally (default when no angle is given): seeded "
+                            "from the DAVIDE table where the target is in its domain, else the "
+                            "full global search")
+    parser.add_argument("--table", default=None, metavar="PATH",
+                        help="DAVIDE table seeding the global optimum (default: lut/davide.h5)")
+    parser.add_argument("--no-table", action="store_true",
+                        help="always run the full global search (sweep, local solves)")
 
 
 def _planned_solves(solver: Any, fixed: bool) -> int:
@@ -71,6 +78,31 @@ def _count_solves(solver: Any, progress: Bar, fixed: bool) -> None:
                             sweep_end + (0 if fixed else settings.local_starts))
 
 
+def _table(args: argparse.Namespace, solver: Any) -> tuple[Any, str]:
+    """The DAVIDE table for the seeded global optimum, or None and why not.
+
+    ``--table`` names one (an unreadable or incompatible one is an error: exit 2); by default
+    the committed ``lut/davide.h5`` is used when it exists and fits the problem, and the full
+    search runs otherwise, saying why.
+    """
+    from castopt.errors import TableError
+    from castopt.lut.davide_seed import check_compatible
+    from castopt.lut.spec import SPEC_DIR
+    from castopt.lut.table import LookupTable
+
+    path = args.table if args.table is not None else SPEC_DIR / "davide.h5"
+    if args.table is None and not path.exists():
+        return None, f"no table at {path}: full global search"
+    try:
+        table = LookupTable.load(path)
+        check_compatible(table, solver)
+    except TableError as exc:
+        if args.table is not None:
+            raise
+        return None, f"{exc}: full global search"
+    return table, ""
+
+
 def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str, Any], int, str]:
     """Solve one instance; return the result (``status`` says if it succeeded) and exit code."""
     import numpy as np
@@ -86,17 +118,35 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
                         else pf.values["targets"]["default"], dtype=float)
     solver = DavideMinTime.from_file(pf)
     fixed = args.throw_angle is not None
+    table, table_note = (None, "") if fixed or args.no_table else _table(args, solver)
+    seeded = None
     with bar(args, "davide_3d", total=_planned_solves(solver, fixed), unit="solve") as progress:
         _count_solves(solver, progress, fixed)
+        t0 = time.perf_counter()
         if fixed:
             res = solver.solve_at(target, args.throw_angle)
             mode = "fixed"
+        elif table is not None:
+            from castopt.lut.davide_seed import optimum_from_table
+
+            seeded = optimum_from_table(solver, table, target)
+            res = seeded.result
+            mode = "optimised"
         else:
             res = solver.optimise(target)
             mode = "optimised"
+        solve_time = time.perf_counter() - t0
     out: dict[str, Any] = {"problem": pf.name, "digest": pf.digest(), "target": target.tolist(),
                            "throw_angle_mode": mode, "model": pf.values["model"]}
     out.update(res.summary())
+    out["solve_time_s"] = solve_time
+    if not fixed:
+        out["global_method"] = "table" if seeded is not None and seeded.source == "table" \
+            else "global_search"
+        out["global_method_note"] = (seeded.reason if seeded is not None else
+                                     table_note or "--no-table: full global search")
+        if seeded is not None:
+            out["table_seeds"] = seeded.seeds
     out["throw_angle"] = res.alpha0
     out["throw_angle_relative"] = res.alpha0_relative
     if res.sweep is not None:
@@ -118,7 +168,11 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
 def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
     """The human-readable result: status, tf, the throwing angle and the switching structure;
     ``verbose`` adds the model, the checks, the arcs, the sweep and the local solves."""
-    out: dict[str, Any] = {"status": r["status"], "tf [s]": r["tf"]}
+    out: dict[str, Any] = {"status": r["status"], "tf [s]": r["tf"],
+                           "solve time [s]": r["solve_time_s"]}
+    if r.get("global_method"):
+        out["global optimum from"] = (r["global_method"] + (f" ({r['global_method_note']})"
+                                      if r.get("global_method_note") else ""))
     if r.get("message"):
         out["message"] = r["message"]
     out["target [m]"] = r["target"]
