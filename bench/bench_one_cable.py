@@ -8,7 +8,8 @@ without castopt, each built once per side sequence with the instance as NLP para
   is tried on one side sequence and what it gives is reported);
 
 plus castopt's own primal-dual warm start, the full numeric pipeline, and the closed form
-(Pontryagin) in Python and as a compiled batch.
+(Pontryagin) one instance at a time with its trajectory and as a compiled batch (one compiled
+chain, :mod:`castopt.core.one_cable`, behind both).
 
 Every NLP solves the same transcription (multiple shooting, phases split at x = 0 with the side
 sequence of the instance's optimum, N intervals per phase, RK4, same IPOPT tolerance).
@@ -125,8 +126,9 @@ def measure_nlps(model: OneCable, instances, sides_list) -> tuple[dict, list[flo
 
 
 def analytic_ways(reps: int, m: float, u_max: float, chunk: int = 100) -> dict:
-    """The closed form in Python, timed per chunk of ``chunk`` solves, and the compiled batch,
-    timed per batch (one sample: seconds per solve)."""
+    """The closed form one instance at a time (``solve_time_optimal``: the compiled chain called
+    from Python, plus the time-stamped trajectory), timed per chunk of ``chunk`` solves, and the
+    compiled batch, timed per batch (one sample: seconds per solve)."""
     rng = np.random.default_rng(3)
     xs = rng.uniform(-2, 2, (reps, 2))
     xts = rng.choice([-1, 1], reps) * rng.uniform(0.2, 2.0, reps)
@@ -154,7 +156,7 @@ def analytic_ways(reps: int, m: float, u_max: float, chunk: int = 100) -> dict:
     ref = np.array([solve_time_optimal(float(x0), float(v0), float(xt), m=m, u_max=u_max).tf
                     for (x0, v0), xt in zip(xs, xts, strict=True)])
     batch["max_abs_tf_difference_s"] = float(np.max(np.abs(same.tf - ref)))
-    return {"closed form, Python (scipy brentq), per solve": py,
+    return {"closed form, one instance with its trajectory (solve_time_optimal), per solve": py,
             f"closed form, numba batch of {big} (solve_time_optimal_batch), per solve": batch}
 
 
@@ -198,7 +200,7 @@ def main(quick: bool = False) -> None:
                                                         "unit": "1"},
             "closed_form_solutions_per_second": {"value": rate, "unit": "1/s",
                                                  "of": "median time per solve"},
-            "batch_vs_python_max_abs_tf_difference": {"value": batch_dtf, "unit": "s"},
+            "batch_vs_single_max_abs_tf_difference": {"value": batch_dtf, "unit": "s"},
             "rockit_fatrop": fatrop_error,
             "load_at_start": load0, "load_at_end": load_note(),
         },
@@ -218,8 +220,9 @@ def main(quick: bool = False) -> None:
                f"vs closed form "
                f"{max(err) if err else float('nan'):.2e}. Closed-form solves per second: "
                + ", ".join(f"{k}: {v:,.0f}" for k, v in rate.items())
-               + f" (Python: {reps} random instances in chunks of 100; batch: 5 batches). "
-               f"Batch vs Python closed form on the same {reps} instances: largest |tf "
+               + f" (one instance at a time: {reps} random instances in chunks of 100; batch: 5 "
+               f"batches; both run the one compiled chain of castopt.core.one_cable). "
+               f"Batch vs one-instance closed form on the same {reps} instances: largest |tf "
                f"difference| {batch_dtf:.1e} s. Measured with {load0} at the start of the "
                f"run and {load_note()} at its end: the machine is shared, so the times are "
                f"provisional."),

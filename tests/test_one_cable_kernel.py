@@ -1,4 +1,6 @@
-"""The compiled closed form (castopt.core.one_cable) against the Python one.
+"""The compiled batch of the closed form (castopt.core.one_cable.solve_batch) against the
+one-instance API (castopt.analytic.one_cable.solve_time_optimal), which calls the same kernel for
+the chain and assembles the trajectory in Python.
 
 Least times equal to 1e-12 s (relative to max(1, tf)) over random starts of every kind (negative
 x0, starts at rest, at x = 0, on and an ulp around the braking curve, near the origin, large
@@ -63,6 +65,8 @@ def test_named_branches_and_edge_starts():
     batch = solve_time_optimal_batch(x0, v0, 0.5)
     ref = np.array([solve_time_optimal(a, b, 0.5).tf for a, b in starts])
     np.testing.assert_allclose(batch.tf, ref, rtol=0.0, atol=1e-12 * max(1.0, ref.max()))
+    # one chain behind both: the trajectory's time stamps sum the kernel's arcs in its order
+    assert np.array_equal(batch.tf, ref)
     assert batch.tf[12] == 0.0  # at rest on the target
     crossings = [len(solve_time_optimal(a, b, 0.5).crossing_times) for a, b in starts]
     assert list(batch.crossings) == crossings

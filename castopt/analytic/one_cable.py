@@ -21,6 +21,11 @@
 The arcs are split both at level switches and at crossings of ``x = 0``; optimal switches often
 fall exactly on a crossing (the kinks of ``T`` on ``c = c'`` and of the last half-swing at
 ``c = sqrt(2 a xt)``), and the chain reproduces those exactly rather than to a tolerance.
+
+The chain, the root search and the arc durations are computed by the compiled kernel
+:mod:`castopt.core.one_cable` (one implementation, shared with
+:func:`solve_time_optimal_batch`); this module validates the input and turns the kernel's arcs
+into a time-stamped trajectory.
 """
 
 from __future__ import annotations
@@ -29,8 +34,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
 
+from castopt.core import one_cable as kernel
+from castopt.core.one_cable import ZERO_ARC
 from castopt.errors import ParameterError, SolveError
 
 __all__ = [
@@ -41,15 +47,6 @@ __all__ = [
     "solve_time_optimal_batch",
     "switching_curves",
 ]
-
-#: Arcs shorter than this fraction of ``tf`` are dropped (they only arise on branch boundaries).
-ZERO_ARC = 1e-12
-#: Relative distance below which a state counts as on the braking curve: the least time jumps
-#: there (just beyond it the target is overshot), and rounding must not decide the branch.
-ROUNDING = 1e-12
-#: Largest number of crossings of x = 0 examined (about log3 of the ratio of crossing speeds to
-#: the braking speed: a few hundred at the ends of the float range).
-MAX_CROSSINGS = 2000
 
 
 @dataclass(frozen=True)
@@ -158,60 +155,14 @@ class OneCableSolution:
         return tuple((a.level, a.side) for a in self.arcs)
 
 
-# --------------------------------------------------------------------------- chain kernel
-# All speeds in m/s, all "costs" in a * seconds (i.e. divided by a = u_max / m at the end);
-# prices p are dimensionless derivatives a * dJ/dc.
+# --------------------------------------------------------------------------- chain
+# The chain of crossing speeds is solved by the compiled kernel castopt.core.one_cable (one
+# implementation); speeds in m/s, "costs" in a * seconds, prices p dimensionless a * dJ/dc.
 
 
-def _step_cost(c: float, c2: float) -> float:
-    """a * T(c, c2): least time of a half-swing entered at speed c and left at speed c2."""
-    hi, lo = (c, c2) if c >= c2 else (c2, c)
-    return hi + 0.5 * lo + hi * hi / (2.0 * lo)
-
-
-def _first_cost(c: float, w0: float, cv: float) -> float:
-    """a * time of the first half-swing from outward speed w0 (energy speed cv) to exit c."""
-    if c <= cv:
-        return w0 + 0.5 * c + cv * cv / (2.0 * c)
-    return (c * c - cv * cv) / (2.0 * w0) + w0 + c
-
-
-def _final_cost(c: float, V: float) -> float:
-    """a * time from entering x > 0 at speed c <= V to rest at xt (coast, then brake)."""
-    return V * V / (2.0 * c) + 0.5 * c
-
-
-def _first_exit(q: float, w0: float, cv: float) -> float:
-    """Exit speed of the first half-swing whose cost subgradient contains ``q``."""
-    if q < 0.0:
-        c = cv / math.sqrt(1.0 - 2.0 * q)
-        return max(c, -w0)
-    if w0 <= 0.0 or q <= 1.0 + cv / w0:
-        return cv
-    return w0 * (q - 1.0)
-
-
-def _back(c: float, p: float) -> tuple[float, float]:
-    """KKT step backwards: (speed, price) at node k -> node k-1."""
-    if p > 0.0:
-        c0 = c * math.sqrt(1.0 + 2.0 * p)
-        return c0, 1.0 + c0 / c
-    if p >= -2.0:
-        return c, 2.0 + p
-    r = -p - 1.0
-    return c / r, 0.5 * (1.0 - r * r)
-
-
-def _shoot(pn: float, n: int, V: float) -> tuple[list[float], float]:
-    """Crossing speeds c_1..c_n and the price at node 1, from the terminal multiplier ``pn``."""
-    cs = [0.0] * n
-    c = V if pn >= 0.0 else V / math.sqrt(1.0 - 2.0 * pn)
-    p = pn
-    cs[n - 1] = c
-    for k in range(n - 1, 0, -1):
-        c, p = _back(c, p)
-        cs[k - 1] = c
-    return cs, p
+def _kernel_failure(status: int, what: str) -> SolveError:
+    text = kernel.STATUS_TEXT[int(status)]
+    return SolveError(f"the closed form failed ({text}) {what}", text)
 
 
 def _solve_chain(
@@ -221,70 +172,20 @@ def _solve_chain(
 
     Returns ``None`` when ``n`` crossings cannot reach the target (n = 1 with an inward speed
     above sqrt(2 a xt)).
+
+    Raises
+    ------
+    SolveError
+        The scalar equation could not be bracketed or solved (status ``no_bracket`` /
+        ``no_convergence``).
     """
-    if n == 1 and -w0 > V:
+    cs = np.empty(max(int(n), 1))
+    cost, p1, code = kernel._solve_chain(int(n), float(w0), float(cv), float(V), cs)
+    if code < 0:
         return None
-
-    def residual(pn: float) -> float:
-        # increasing in pn; +-inf where the backward recursion over/underflows
-        try:
-            cs, p1 = _shoot(pn, n, V)
-        except (OverflowError, ZeroDivisionError, ValueError):
-            return -math.inf if pn < 0.0 else math.inf
-        c1 = cs[0]
-        if not c1 > 0.0:
-            return -math.inf
-        if not math.isfinite(c1):
-            return math.inf
-        g = _first_exit(-p1, w0, cv) if math.isfinite(p1) else (
-            (math.inf if w0 > 0.0 else cv) if p1 < 0.0 else max(-w0, 0.0))
-        if not g > 0.0:
-            return math.inf
-        return math.log(c1) - math.log(g)
-
-    lo, hi = -1.0, 1.0
-    r_lo, r_hi = residual(lo), residual(hi)
-    for _ in range(1100):
-        if r_lo <= 0.0:
-            break
-        hi, r_hi = lo, r_lo
-        lo *= 2.0
-        r_lo = residual(lo)
-    for _ in range(1100):
-        if r_hi >= 0.0:
-            break
-        lo, r_lo = hi, r_hi
-        hi *= 2.0
-        r_hi = residual(hi)
-    if r_lo > 0.0 or r_hi < 0.0:  # pragma: no cover - excluded by the monotone limits
-        raise SolveError(f"no bracket for the {n}-crossing chain", "no_bracket")
-    # shrink an infinite end of the bracket until both residuals are finite
-    for _ in range(2200):
-        if math.isfinite(r_lo) and math.isfinite(r_hi):
-            break
-        mid = 0.5 * (lo + hi)
-        r_mid = residual(mid)
-        if r_mid == 0.0:
-            lo = hi = mid
-            r_lo = r_hi = 0.0
-        elif r_mid < 0.0:
-            lo, r_lo = mid, r_mid
-        else:
-            hi, r_hi = mid, r_mid
-    if r_lo == 0.0:
-        pn = lo
-    elif r_hi == 0.0:
-        pn = hi
-    else:
-        pn = brentq(residual, lo, hi, xtol=1e-300, rtol=8.9e-16, maxiter=400)
-    cs, p1 = _shoot(pn, n, V)
-    c1 = _first_exit(-p1, w0, cv)
-    cs[0] = c1  # the exact kink values (c1 = cv, c1 = -w0) rather than the root's rounding
-    cost = _first_cost(c1, w0, cv)
-    for k in range(1, n):
-        cost += _step_cost(cs[k - 1], cs[k])
-    cost += _final_cost(cs[-1], V)
-    return cs, cost, p1
+    if code > 0:
+        raise _kernel_failure(code, f"for the {n}-crossing chain")
+    return [float(c) for c in cs[:n]], float(cost), float(p1)
 
 
 def _optimal_chain(
@@ -295,41 +196,18 @@ def _optimal_chain(
     Scaled units (a = 1). Returns the crossing speeds (empty: no crossing), the least time and
     the price ``dJ/dc_1`` at the first crossing (for the direct approach: ``dJ/dw0`` of a start
     at the origin, used by :func:`switching_curves`).
+
+    Raises
+    ------
+    SolveError
+        The kernel's search failed (its status word).
     """
-    cv = math.sqrt(w0 * w0 + 2.0 * y0)
-    if V < cv <= V * (1.0 + ROUNDING):
-        cv = V  # on the braking curve (or the inward line v = V) up to rounding
-    if V < -w0 <= V * (1.0 + ROUNDING):
-        w0, cv = -V, max(cv, V)
-    best: tuple[list[float], float, float] | None = None
-    if side > 0:
-        # (a start at rest on the target is decided by the caller, in its own units: here
-        # y0 == V**2 / 2 may hold by rounding for a start an ulp away, which must go round)
-        if w0 > 0.0 and cv <= V:
-            best = ([], (V * V - cv * cv) / (2.0 * w0) + w0, 0.5 * (1.0 - V * V / (cv * cv)))
-        n_min = 2
-    else:
-        n_min = 1
-    # far from the target each swing changes the crossing speed about threefold: start the
-    # search there; the least time over n (same parity) has a single minimum, so two worse
-    # values in a row end the search each way (checked against 40 further n in the tests)
-    n_est = int(abs(math.log(cv / V)) / math.log(3.0))
-    n0 = max(n_min, n_min + 2 * ((n_est - n_min) // 2))
-    for direction in (2, -2):
-        n, worse = (n0, 0) if direction > 0 else (n0 - 2, 0)
-        while n_min <= n <= MAX_CROSSINGS:
-            found = _solve_chain(n, w0, cv, V)
-            if found is not None:
-                if best is None or found[1] < best[1] * (1.0 - 1e-12):
-                    best, worse = found, 0
-                else:
-                    worse += 1
-                    if worse >= 2:
-                        break
-            n += direction
-    if best is None:  # pragma: no cover - some n always reaches the target
-        raise SolveError("no admissible number of crossings found", "no_chain")
-    return best
+    cs, best_cs, _ = kernel.work_arrays()
+    n, cost, p1, status = kernel.optimal_chain(int(side), float(y0), float(w0), float(V), cs,
+                                               best_cs)
+    if status != kernel.STATUS_OK:
+        raise _kernel_failure(status, f"for side {side}, y0 = {y0!r}, w0 = {w0!r}")
+    return [float(c) for c in best_cs[:n]], float(cost), float(p1)
 
 
 # --------------------------------------------------------------------------- public API
@@ -399,24 +277,12 @@ def solve_time_optimal(
         raise ParameterError("m", f"{m!r} is out of range, expected (0, inf) kg")
     if u_max <= 0.0:
         raise ParameterError("u_max", f"{u_max!r} is out of range, expected (0, inf) N")
-    if x0 == xt and v0 == 0.0:
-        # already at rest on the target: tf = 0, no arcs (decided here, in the given units: in
-        # the scaled ones below, 0.5 * V**2 need not round back to xt / a)
-        return _assemble([], x0, v0, xt, m, u_max, 1)
-    a = u_max / m
-    flip = 1 if xt > 0.0 else -1
-    X0, W, XT = flip * x0, flip * v0, flip * xt  # mirrored so that the target is at x > 0
-    if X0 == 0.0:
-        side = 1 if W > 0.0 else -1
-        y0, w0 = 0.0, abs(W)
-    else:
-        side = 1 if X0 > 0.0 else -1
-        y0, w0 = abs(X0), side * W
-    # scaled units: speeds / a and lengths / a leave times unchanged with a = 1
-    V = math.sqrt(2.0 * XT / a)
-    speeds, _, _ = _optimal_chain(side, y0 / a, w0 / a, V)
-    pieces = _pieces(side, y0 / a, w0 / a, V, speeds)
-    return _assemble(pieces, x0, v0, xt, m, u_max, flip)
+    cs, best_cs, pieces = kernel.work_arrays()
+    k, flip, _, status = kernel.solve_pieces(x0, v0, xt, m, u_max, cs, best_cs, pieces)
+    if status != kernel.STATUS_OK:
+        raise _kernel_failure(status, f"for x0 = {x0!r}, v0 = {v0!r}, xt = {xt!r}")
+    arcs = [(int(on), int(side), float(d)) for on, side, d in pieces[:k]]
+    return _assemble(arcs, x0, v0, xt, m, u_max, int(flip))
 
 
 @dataclass(frozen=True)
@@ -458,8 +324,8 @@ def solve_time_optimal_batch(
 ) -> BatchSolution:
     """Minimum time of many instances of Problem 2 in one compiled loop.
 
-    The same closed form as :func:`solve_time_optimal` (equal least times to rounding), without
-    the trajectory: per instance the least time, the number of crossings and of arcs.
+    The same compiled closed form as :func:`solve_time_optimal`, without the trajectory: per
+    instance the least time, the number of crossings and of arcs.
 
     Parameters
     ----------
@@ -481,8 +347,6 @@ def solve_time_optimal_batch(
     ParameterError
         ``m`` or ``u_max`` not a finite number ``> 0``, or arrays that do not broadcast.
     """
-    from castopt.core import one_cable as kernel
-
     m, u_max = _check("m", m), _check("u_max", u_max)
     if m <= 0.0:
         raise ParameterError("m", f"{m!r} is out of range, expected (0, inf) kg")
@@ -505,34 +369,6 @@ def solve_time_optimal_batch(
     kernel.solve_batch(*flat, m, u_max, tf, crossings, arcs, status)
     return BatchSolution(tf.reshape(shape), crossings.reshape(shape), arcs.reshape(shape),
                          status.reshape(shape))
-
-
-def _pieces(
-    side: int, y0: float, w0: float, V: float, cs: list[float]
-) -> list[tuple[int, int, float]]:
-    """Arcs ``(on, side, duration)`` (scaled units, a = 1) of a chain of crossing speeds."""
-    out: list[tuple[int, int, float]] = []
-    cv = math.sqrt(w0 * w0 + 2.0 * y0)
-    if not cs:
-        if cv < V or w0 > 0.0:
-            out.append((0, 1, (V * V - cv * cv) / (2.0 * w0) if w0 > 0.0 else 0.0))
-            out.append((1, 1, w0))
-        return out
-    c1 = cs[0]
-    if c1 <= cv:
-        out += [(1, side, w0 + c1), (0, side, (cv * cv - c1 * c1) / (2.0 * c1))]
-    else:
-        out += [(0, side, (c1 * c1 - cv * cv) / (2.0 * w0)), (1, side, w0 + c1)]
-    s = -side
-    for c, c2 in zip(cs[:-1], cs[1:], strict=True):
-        if c2 <= c:
-            out += [(1, s, c + c2), (0, s, (c * c - c2 * c2) / (2.0 * c2))]
-        else:
-            out += [(0, s, (c2 * c2 - c * c) / (2.0 * c)), (1, s, c + c2)]
-        s = -s
-    cn = cs[-1]
-    out += [(0, 1, (V * V - cn * cn) / (2.0 * cn)), (1, 1, cn)]
-    return out
 
 
 def _assemble(

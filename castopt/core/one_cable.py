@@ -1,10 +1,13 @@
 """Compiled closed form of the one-cable minimum-time problem (paper Sec. III-A, Problem 2).
 
-The same chain of crossing speeds as :mod:`castopt.analytic.one_cable` (KKT conditions
-propagated backwards from the terminal multiplier, one monotone scalar equation per number of
-crossings, solved by Brent's method), in numba: :func:`solve_batch` solves many starts in one
-compiled loop. Brent's method is a transcription of SciPy's ``brentq`` (same iterates, same
-tolerances), so the least times equal the Python implementation's to rounding.
+The one implementation of the chain of crossing speeds (KKT conditions propagated backwards from
+the terminal multiplier, one monotone scalar equation per number of crossings, solved by Brent's
+method; derivation in ``docs/one-cable.md``), in numba. :func:`solve_batch` solves many starts
+in one compiled loop; :func:`solve_pieces` gives one start's arcs, which
+:func:`castopt.analytic.one_cable.solve_time_optimal` time-stamps into a trajectory, and
+:func:`optimal_chain` the crossing speeds and price used by
+:func:`castopt.analytic.one_cable.switching_curves`. Brent's method is a transcription of SciPy's
+``brentq`` (``scipy/optimize/Zeros/brentq.c``: same iterates, same tolerances).
 
 Status codes (``STATUS_*``): ``0`` solved; ``1`` infeasible instance (``xt = 0`` or the start
 ``(0, 0)``); ``2`` a non-finite input; ``3`` no bracket for the scalar equation; ``4`` Brent's
@@ -30,9 +33,13 @@ STATUS_TEXT = {STATUS_OK: "solved", STATUS_INFEASIBLE: "infeasible",
                STATUS_NOT_FINITE: "not_finite", STATUS_NO_BRACKET: "no_bracket",
                STATUS_NO_CONVERGENCE: "no_convergence", STATUS_NO_CHAIN: "no_chain"}
 
-#: the constants of castopt.analytic.one_cable
+#: Arcs shorter than this fraction of ``tf`` are dropped (they only arise on branch boundaries).
 ZERO_ARC = 1e-12
+#: Relative distance below which a state counts as on the braking curve: the least time jumps
+#: there (just beyond it the target is overshot), and rounding must not decide the branch.
 ROUNDING = 1e-12
+#: Largest number of crossings of x = 0 examined (about log3 of the ratio of crossing speeds to
+#: the braking speed: a few hundred at the ends of the float range).
 MAX_CROSSINGS = 2000
 _BRENT_XTOL = 1e-300
 _BRENT_RTOL = 8.9e-16
@@ -168,14 +175,15 @@ def _brentq(n: int, w0: float, cv: float, V: float, cs: np.ndarray, xa: float,
 
 
 @jit(error_model="numpy")
-def _solve_chain(n: int, w0: float, cv: float, V: float, cs: np.ndarray) -> tuple[float, int]:
-    """Least time (scaled) with exactly ``n`` crossings, speeds in ``cs[:n]``.
+def _solve_chain(n: int, w0: float, cv: float, V: float,
+                 cs: np.ndarray) -> tuple[float, float, int]:
+    """Least time (scaled) with exactly ``n >= 1`` crossings, speeds in ``cs[:n]``.
 
-    Returns ``(cost, code)``: code ``0`` solved, ``-1`` not admissible (one crossing with an
-    inward speed above the braking speed), else a ``STATUS_*`` failure.
+    Returns ``(cost, price at node 1, code)``: code ``0`` solved, ``-1`` not admissible (one
+    crossing with an inward speed above the braking speed), else a ``STATUS_*`` failure.
     """
     if n == 1 and -w0 > V:
-        return math.inf, -1
+        return math.inf, math.nan, -1
     lo, hi = -1.0, 1.0
     r_lo = _residual(lo, n, w0, cv, V, cs)
     r_hi = _residual(hi, n, w0, cv, V, cs)
@@ -192,7 +200,7 @@ def _solve_chain(n: int, w0: float, cv: float, V: float, cs: np.ndarray) -> tupl
         hi *= 2.0
         r_hi = _residual(hi, n, w0, cv, V, cs)
     if r_lo > 0.0 or r_hi < 0.0:
-        return math.nan, STATUS_NO_BRACKET
+        return math.nan, math.nan, STATUS_NO_BRACKET
     for _ in range(2200):
         if math.isfinite(r_lo) and math.isfinite(r_hi):
             break
@@ -212,7 +220,7 @@ def _solve_chain(n: int, w0: float, cv: float, V: float, cs: np.ndarray) -> tupl
     else:
         pn, converged = _brentq(n, w0, cv, V, cs, lo, hi)
         if not converged:
-            return math.nan, STATUS_NO_CONVERGENCE
+            return math.nan, math.nan, STATUS_NO_CONVERGENCE
     p1, _ = _shoot(pn, n, V, cs)
     c1 = _first_exit(-p1, w0, cv)
     cs[0] = c1
@@ -220,7 +228,7 @@ def _solve_chain(n: int, w0: float, cv: float, V: float, cs: np.ndarray) -> tupl
     for k in range(1, n):
         cost += _step_cost(cs[k - 1], cs[k])
     cost += _final_cost(cs[n - 1], V)
-    return cost, 0
+    return cost, p1, 0
 
 
 @jit(error_model="numpy")
@@ -229,34 +237,52 @@ def _final_cost(c: float, V: float) -> float:
 
 
 @jit(error_model="numpy")
-def _optimal_chain(side: int, y0: float, w0: float, V: float, cs: np.ndarray,
-                   best_cs: np.ndarray) -> tuple[int, int]:
-    """Best number of crossings (speeds in ``best_cs``): ``(n, status)``; ``n = 0``: direct."""
+def optimal_chain(side: int, y0: float, w0: float, V: float, cs: np.ndarray,
+                  best_cs: np.ndarray) -> tuple[int, float, float, int]:
+    """Best crossing speeds over every admissible number of crossings (target on side +1).
+
+    Scaled units (``a = 1``): ``y0 >= 0`` the distance from ``x = 0``, ``w0`` the velocity away
+    from it, ``V = sqrt(2 xt / a)`` the braking speed. The speeds go into ``best_cs[:n]``
+    (``cs`` is a work array; both of ``MAX_CROSSINGS + 1`` floats).
+
+    Returns
+    -------
+    n, cost, price, status
+        The number of crossings (``0``: the direct approach, no crossing), the least time, the
+        price ``dJ/dc_1`` at the first crossing (for the direct approach: ``dJ/dw0`` of a start
+        at the origin) and a ``STATUS_*`` code (``n = -1`` and NaN unless ``STATUS_OK``).
+    """
     cv = math.sqrt(w0 * w0 + 2.0 * y0)
     if V < cv <= V * (1.0 + ROUNDING):
-        cv = V
+        cv = V  # on the braking curve (or the inward line v = V) up to rounding
     if V < -w0 <= V * (1.0 + ROUNDING):
         w0 = -V
         cv = max(cv, V)
-    best_n, best_cost = -1, math.inf
+    best_n, best_cost, best_p1 = -1, math.inf, math.nan
     if side > 0:
+        # (a start at rest on the target is decided by the caller, in its own units: here
+        # y0 == V**2 / 2 may hold by rounding for a start an ulp away, which must go round)
         if w0 > 0.0 and cv <= V:
             best_n, best_cost = 0, (V * V - cv * cv) / (2.0 * w0) + w0
+            best_p1 = 0.5 * (1.0 - V * V / (cv * cv))
         n_min = 2
     else:
         n_min = 1
+    # far from the target each swing changes the crossing speed about threefold: start the
+    # search there; the least time over n (same parity) has a single minimum, so two worse
+    # values in a row end the search each way (checked against 40 further n in the tests)
     n_est = int(abs(math.log(cv / V)) / math.log(3.0))
     n0 = max(n_min, n_min + 2 * ((n_est - n_min) // 2))
     for direction in (2, -2):
         n = n0 if direction > 0 else n0 - 2
         worse = 0
         while n_min <= n <= MAX_CROSSINGS:
-            cost, code = _solve_chain(n, w0, cv, V, cs)
+            cost, p1, code = _solve_chain(n, w0, cv, V, cs)
             if code > 0:
-                return best_n, code
+                return -1, math.nan, math.nan, code
             if code == 0:
                 if best_n < 0 or cost < best_cost * (1.0 - 1e-12):
-                    best_n, best_cost, worse = n, cost, 0
+                    best_n, best_cost, best_p1, worse = n, cost, p1, 0
                     best_cs[:n] = cs[:n]
                 else:
                     worse += 1
@@ -264,8 +290,8 @@ def _optimal_chain(side: int, y0: float, w0: float, V: float, cs: np.ndarray,
                         break
             n += direction
     if best_n < 0:
-        return best_n, STATUS_NO_CHAIN
-    return best_n, STATUS_OK
+        return -1, math.nan, math.nan, STATUS_NO_CHAIN
+    return best_n, best_cost, best_p1, STATUS_OK
 
 
 @jit(error_model="numpy")
@@ -277,36 +303,50 @@ def _piece(on: int, s: int, d: float, pieces: np.ndarray, k: int) -> int:
 
 
 @jit(error_model="numpy")
-def _time_of_chain(side: int, y0: float, w0: float, V: float, cs: np.ndarray, n: int,
-                   pieces: np.ndarray) -> tuple[float, int]:
-    """``(tf, number of arcs)`` of the arcs of a chain (the sums of ``_pieces``/``_assemble``)."""
+def chain_pieces(side: int, y0: float, w0: float, V: float, cs: np.ndarray, n: int,
+                 pieces: np.ndarray) -> int:
+    """Arcs ``(on, side, duration)`` of a chain of ``n`` crossing speeds ``cs[:n]`` into
+    ``pieces[:k]``; returns ``k``.
+
+    Scaled units as :func:`optimal_chain` (durations are seconds: the scaling leaves times
+    unchanged); ``on`` is ``1`` for full tension, ``side`` the side of the mirrored instance
+    (target on side ``+1``). Pieces may be empty and consecutive ones equal (see
+    :func:`arcs_time`).
+    """
     cv = math.sqrt(w0 * w0 + 2.0 * y0)
     k = 0
     if n == 0:
         if cv < V or w0 > 0.0:
             k = _piece(0, 1, (V * V - cv * cv) / (2.0 * w0) if w0 > 0.0 else 0.0, pieces, k)
             k = _piece(1, 1, w0, pieces, k)
+        return k
+    c1 = cs[0]
+    if c1 <= cv:
+        k = _piece(1, side, w0 + c1, pieces, k)
+        k = _piece(0, side, (cv * cv - c1 * c1) / (2.0 * c1), pieces, k)
     else:
-        c1 = cs[0]
-        if c1 <= cv:
-            k = _piece(1, side, w0 + c1, pieces, k)
-            k = _piece(0, side, (cv * cv - c1 * c1) / (2.0 * c1), pieces, k)
+        k = _piece(0, side, (c1 * c1 - cv * cv) / (2.0 * w0), pieces, k)
+        k = _piece(1, side, w0 + c1, pieces, k)
+    s = -side
+    for i in range(n - 1):
+        c, c2 = cs[i], cs[i + 1]
+        if c2 <= c:
+            k = _piece(1, s, c + c2, pieces, k)
+            k = _piece(0, s, (c * c - c2 * c2) / (2.0 * c2), pieces, k)
         else:
-            k = _piece(0, side, (c1 * c1 - cv * cv) / (2.0 * w0), pieces, k)
-            k = _piece(1, side, w0 + c1, pieces, k)
-        s = -side
-        for i in range(n - 1):
-            c, c2 = cs[i], cs[i + 1]
-            if c2 <= c:
-                k = _piece(1, s, c + c2, pieces, k)
-                k = _piece(0, s, (c * c - c2 * c2) / (2.0 * c2), pieces, k)
-            else:
-                k = _piece(0, s, (c2 * c2 - c * c) / (2.0 * c), pieces, k)
-                k = _piece(1, s, c + c2, pieces, k)
-            s = -s
-        cn = cs[n - 1]
-        k = _piece(0, 1, (V * V - cn * cn) / (2.0 * cn), pieces, k)
-        k = _piece(1, 1, cn, pieces, k)
+            k = _piece(0, s, (c2 * c2 - c * c) / (2.0 * c), pieces, k)
+            k = _piece(1, s, c + c2, pieces, k)
+        s = -s
+    cn = cs[n - 1]
+    k = _piece(0, 1, (V * V - cn * cn) / (2.0 * cn), pieces, k)
+    k = _piece(1, 1, cn, pieces, k)
+    return k
+
+
+@jit(error_model="numpy")
+def arcs_time(pieces: np.ndarray, k: int) -> tuple[float, int]:
+    """``(tf, number of arcs)`` of ``pieces[:k]``: pieces not longer than ``ZERO_ARC`` of the
+    total dropped, consecutive equal ``(on, side)`` merged."""
     total = 0.0
     for i in range(k):
         total += pieces[i, 2]
@@ -330,6 +370,38 @@ def _time_of_chain(side: int, y0: float, w0: float, V: float, cs: np.ndarray, n:
 
 
 @jit(error_model="numpy")
+def solve_pieces(x0: float, v0: float, xt: float, m: float, u_max: float, cs: np.ndarray,
+                 best_cs: np.ndarray, pieces: np.ndarray) -> tuple[int, int, int, int]:
+    """One instance's optimal arcs: ``(k, flip, crossings, status)``, the arcs in
+    ``pieces[:k]`` as :func:`chain_pieces` writes them, sides of the instance mirrored by
+    ``flip = sign(xt)``.
+
+    ``x0, v0, xt`` finite with ``xt != 0`` and ``(x0, v0) != (0, 0)``, ``m, u_max > 0``;
+    ``k = 0`` for a start at rest on the target. Work arrays as :func:`solve_one`.
+    """
+    if x0 == xt and v0 == 0.0:
+        # already at rest on the target: tf = 0, no arcs (decided here, in the given units: in
+        # the scaled ones below, 0.5 * V**2 need not round back to xt / a)
+        return 0, 1, 0, STATUS_OK
+    a = u_max / m
+    flip = 1 if xt > 0.0 else -1
+    X0, W, XT = flip * x0, flip * v0, flip * xt  # mirrored so that the target is at x > 0
+    if X0 == 0.0:
+        side = 1 if W > 0.0 else -1
+        y0, w0 = 0.0, abs(W)
+    else:
+        side = 1 if X0 > 0.0 else -1
+        y0, w0 = abs(X0), side * W
+    # scaled units: speeds / a and lengths / a leave times unchanged with a = 1
+    V = math.sqrt(2.0 * XT / a)
+    n, _, _, status = optimal_chain(side, y0 / a, w0 / a, V, cs, best_cs)
+    if status != STATUS_OK:
+        return 0, flip, 0, status
+    k = chain_pieces(side, y0 / a, w0 / a, V, best_cs, n, pieces)
+    return k, flip, n, STATUS_OK
+
+
+@jit(error_model="numpy")
 def solve_one(x0: float, v0: float, xt: float, m: float, u_max: float, cs: np.ndarray,
               best_cs: np.ndarray, pieces: np.ndarray) -> tuple[float, int, int, int]:
     """One instance: ``(tf, crossings of x = 0, arcs, status)``.
@@ -341,23 +413,17 @@ def solve_one(x0: float, v0: float, xt: float, m: float, u_max: float, cs: np.nd
         return math.nan, 0, 0, STATUS_NOT_FINITE
     if xt == 0.0 or (x0 == 0.0 and v0 == 0.0):
         return math.nan, 0, 0, STATUS_INFEASIBLE
-    if x0 == xt and v0 == 0.0:
-        return 0.0, 0, 0, STATUS_OK
-    a = u_max / m
-    flip = 1.0 if xt > 0.0 else -1.0
-    X0, W, XT = flip * x0, flip * v0, flip * xt
-    if X0 == 0.0:
-        side = 1 if W > 0.0 else -1
-        y0, w0 = 0.0, abs(W)
-    else:
-        side = 1 if X0 > 0.0 else -1
-        y0, w0 = abs(X0), side * W
-    V = math.sqrt(2.0 * XT / a)
-    n, status = _optimal_chain(side, y0 / a, w0 / a, V, cs, best_cs)
+    k, _, n, status = solve_pieces(x0, v0, xt, m, u_max, cs, best_cs, pieces)
     if status != STATUS_OK:
         return math.nan, 0, 0, status
-    tf, arcs = _time_of_chain(side, y0 / a, w0 / a, V, best_cs, n, pieces)
+    tf, arcs = arcs_time(pieces, k)
     return tf, n, arcs, STATUS_OK
+
+
+def work_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(cs, best_cs, pieces)`` work arrays for :func:`solve_one` / :func:`solve_pieces`."""
+    return (np.empty(MAX_CROSSINGS + 1), np.empty(MAX_CROSSINGS + 1),
+            np.empty((2 * MAX_CROSSINGS + 4, 3)))
 
 
 @jit(error_model="numpy")
