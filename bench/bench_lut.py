@@ -15,20 +15,37 @@ admissible number of crossings, plus switching-time refinement) and the planar c
 Problem 10. Throughput is measured end to end through :func:`castopt.lut.build.build_table`
 (process pool, spawn and NLP construction included), per-point figures in one process.
 
-Run: ``python bench/run.py lut`` (``--quick``: smaller grids).
+**Scaling** (:func:`scaling`): one table of at least 500 points (the numeric 1-cable table,
+20 x 25 points in 50 batches of 10; ``--quick``: 24 points) built with 1 and with 2 workers, on
+two executors: a local process pool (``workers=N``) and a ``dask.distributed`` scheduler with N
+single-threaded workers started as separate processes on 127.0.0.1
+(:class:`castopt.lut.cluster.DaskProcesses`, reached through ``dask_scheduler=ADDRESS`` as a
+remote cluster would be). Each build is timed end to end (the pool's spawn and every worker's
+NLP construction included; starting the dask processes excluded), its successful points are
+counted from the statuses stored in the table, every table is compared with the 1-worker pool
+table, and the load average is recorded before and after each build: the 2-worker speed-up is
+only meaningful on a quiet machine (1-minute load below 0.5 on 2 cores).
+
+Run: ``python bench/run.py lut`` (``--quick``: smaller grids), or only the scaling part:
+``python bench/bench_lut.py --scaling [--quick] [--spec NAME] [--set KEY=VALUE ...]`` (another
+build spec, e.g. ``--spec davide``, with its overrides).
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from _common import distribution, write_results
+from _common import distribution, load_note, write_results
 
 from castopt.lut.build import batch_indices, build_table, grid_points
+from castopt.lut.schema import SUCCESS_CODE, TIMING_FIELDS
 from castopt.lut.spec import BuildSpec, load_spec
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def one_cable_spec(quick: bool) -> BuildSpec:
@@ -99,10 +116,137 @@ def throughput(spec: BuildSpec, workers: int) -> float:
         return spec.n_points / (time.perf_counter() - t0)
 
 
+def scaling_spec(quick: bool, name: str | None = None,
+                 overrides: dict[str, str] | None = None) -> BuildSpec:
+    """The scaling table: numeric 1-cable, 20 x 25 = 500 points in 50 batches of 10 (quick:
+    4 x 6 points in 12 batches of 2), or the spec ``name`` with ``overrides``."""
+    if name is not None:
+        return load_spec(name, overrides or {})
+    return load_spec("one_cable", {
+        "options.method": "numeric", "options.samples": "21",
+        "grid.x0.start": "0.4", "grid.x0.stop": "1.6", "grid.x0.num": "4" if quick else "20",
+        "grid.v0.start": "-0.6", "grid.v0.stop": "0.6", "grid.v0.num": "6" if quick else "25",
+        "table.batch_size": "2" if quick else "10", "solver.max_crossings": "2",
+        **(overrides or {})})
+
+
+def _table_arrays(path: Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    from castopt.lut.table import LookupTable
+
+    t = LookupTable.load(path)
+    return t.status.copy(), {k: np.array(v) for k, v in t.data.items() if k not in TIMING_FIELDS}
+
+
+def _same(a: tuple[np.ndarray, dict], b: tuple[np.ndarray, dict]) -> bool:
+    return bool(np.array_equal(a[0], b[0]) and a[1].keys() == b[1].keys() and all(
+        np.array_equal(a[1][k], b[1][k], equal_nan=a[1][k].dtype.kind == "f") for k in a[1]))
+
+
+def scaling_build(spec: BuildSpec, executor: str, workers: int, folder: Path) -> dict:
+    """One timed build: ``{seconds, points, successes, load_before, load_after, path}``.
+
+    ``executor`` is ``"pool"`` (``workers`` local processes) or ``"dask"`` (a scheduler and
+    ``workers`` worker processes, started before the clock and killed after the build).
+    """
+    from castopt.lut.cluster import DaskProcesses
+
+    out = folder / f"{executor}_{workers}.h5"
+    procs = None
+    try:
+        if executor == "dask":
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+                [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+            procs = DaskProcesses(folder / f"dask_{workers}", env=env)
+            kwargs = {"dask_scheduler": procs.start(workers)}
+        else:
+            kwargs = {"workers": workers}
+        load_before = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        report = build_table(spec, out, progress=False, **kwargs)
+        seconds = time.perf_counter() - t0
+        load_after = os.getloadavg()[0]
+    finally:
+        if procs is not None:
+            procs.close()
+    table = _table_arrays(out)
+    return {"seconds": seconds, "status": table[0], "table": table,
+            "executor": report.executor, "load_before": load_before,
+            "load_after": load_after}
+
+
+def scaling(spec: BuildSpec) -> tuple[list[list[object]], dict[str, object]]:
+    """1 vs 2 workers on a process pool and on a dask scheduler with worker processes: table
+    rows and figures."""
+    with tempfile.TemporaryDirectory() as tmp:
+        runs = {(ex, w): scaling_build(spec, ex, w, Path(tmp))
+                for ex in ("pool", "dask") for w in (1, 2)}
+    ref = runs[("pool", 1)]["table"]
+    for r in runs.values():
+        r["same_as_pool_1"] = _same(ref, r.pop("table"))
+    return scaling_rows(runs, spec.name, len(batch_indices(spec)))
+
+
+def scaling_rows(runs: dict[tuple[str, int], dict], spec_name: str,
+                 n_batches: int) -> tuple[list[list[object]], dict[str, object]]:
+    """Rows and figures of the scaling builds ``{(executor, workers): run}``; each run's
+    ``status`` is the table's stored status array (successes are counted from it)."""
+    rows: list[list[object]] = []
+    points = int(runs[("pool", 1)]["status"].size)
+    figures: dict[str, object] = {"points": points, "batches": n_batches, "spec": spec_name}
+    for r in runs.values():
+        r["points"] = int(r["status"].size)
+        r["successes"] = int(np.count_nonzero(np.asarray(r["status"]) == SUCCESS_CODE))
+    label = {"pool": "local process pool", "dask": "dask scheduler + worker processes"}
+    for ex in ("pool", "dask"):
+        one, two = runs[(ex, 1)], runs[(ex, 2)]
+        speedup = one["seconds"] / two["seconds"]
+        for w, r in ((1, one), (2, two)):
+            rows.append([f"scaling: {label[ex]}", f"{w} worker{'s' if w > 1 else ''}: build "
+                         "[points/s]", r["points"] / r["seconds"],
+                         "2w / 1w" if w == 2 else "", speedup if w == 2 else ""])
+            rows.append([f"scaling: {label[ex]}", f"{w} worker{'s' if w > 1 else ''}: "
+                         "successful points (table statuses) / points",
+                         f"{r['successes']} / {r['points']}", "same table as pool 1w",
+                         "yes" if r["same_as_pool_1"] else "NO"])
+            rows.append([f"scaling: {label[ex]}", f"{w} worker{'s' if w > 1 else ''}: 1-min "
+                         "load before / after", f"{r['load_before']:.2f} / "
+                         f"{r['load_after']:.2f}", "", ""])
+        figures[ex] = {
+            "executor_1": one["executor"], "executor_2": two["executor"],
+            "seconds_1_worker": {"value": one["seconds"], "unit": "s"},
+            "seconds_2_workers": {"value": two["seconds"], "unit": "s"},
+            "points_per_second_1_worker": {"value": one["points"] / one["seconds"],
+                                           "unit": "points/s"},
+            "points_per_second_2_workers": {"value": two["points"] / two["seconds"],
+                                            "unit": "points/s"},
+            "speedup_2_over_1": {"value": speedup, "unit": "", "acceptance": ">= 1.7 on a quiet "
+                                 "machine, >= 500 points"},
+            "successes": {"1_worker": one["successes"], "2_workers": two["successes"]},
+            "same_table_as_pool_1_worker": {"1_worker": one["same_as_pool_1"],
+                                            "2_workers": two["same_as_pool_1"]},
+            "load_1min": {"1_worker": [one["load_before"], one["load_after"]],
+                          "2_workers": [two["load_before"], two["load_after"]]},
+        }
+    return rows, figures
+
+
+def scaling_notes(figures: dict[str, object]) -> str:
+    """The paragraph on the scaling rows."""
+    sp = {ex: figures[ex]["speedup_2_over_1"]["value"] for ex in ("pool", "dask")}
+    return (f"Scaling: the `{figures['spec']}` table, {figures['points']} points in "
+            f"{figures['batches']} batches, built end to end with 1 and 2 workers (pool: spawn "
+            f"and NLP construction timed; dask: the scheduler and workers are separate "
+            f"processes started before the clock, NLP construction timed). 2-worker speed-up "
+            f"{sp['pool']:.2f} x (process pool) and {sp['dask']:.2f} x (dask scheduler); "
+            f"acceptance >= 1.7 x on >= 500 points on a quiet machine: the 1-minute load "
+            f"average before and after every build is in the table (a load above ~0.5 on 2 "
+            f"cores means other work shared the cores and the speed-up is understated). "
+            f"Successful points are counted from the statuses stored in each table; every "
+            f"table is compared with the 1-worker pool table (all fields but solve_time).")
+
+
 def main(quick: bool = False) -> None:
     """Run the benchmark and write ``bench/results/lut.md`` / ``.json``."""
-    import os
-
     rows: list[list[object]] = []
     figures: dict[str, object] = {}
     load0 = os.getloadavg()[0]
@@ -153,6 +297,8 @@ def main(quick: bool = False) -> None:
             "successes": {m: pp[m]["success"][0] for m in pp},
         }
     figures["load_average_at_start"] = load0
+    scale_rows, figures["scaling"] = scaling(scaling_spec(quick))
+    rows += scale_rows
     notes = f"""
 Per-point CPU times (process time, insensitive to other load on the machine) and wall-clock times
 of one point's solve inside a worker (all its NLP solves:
@@ -164,12 +310,41 @@ builder's mode); cold: from the problem's own initial guess. Throughput: a whole
 `build_table` with a spawned process pool, worker start-up and NLP construction included, so the
 2-worker speed-up is below 2 on small grids and when the machine's 2 cores are shared
 (1-minute load average {load0:.1f} at the start).
+
+{scaling_notes(figures["scaling"])}
 """
     write_results("lut", "Lookup-table builds: workers, warm starts, NLP reuse",
                   ["problem", "measure", "value", "ratio", "ratio value"], rows, figures, notes)
 
 
+def main_scaling(argv: list[str]) -> None:
+    """``--scaling [--quick] [--spec NAME] [--set KEY=VALUE ...]``: only the scaling part,
+    written to ``bench/results/lut_scaling.md`` / ``.json``."""
+    import argparse
+
+    from castopt.params import parse_overrides
+
+    parser = argparse.ArgumentParser(description="lookup-table build scaling, 1 vs 2 workers")
+    parser.add_argument("--scaling", action="store_true")
+    parser.add_argument("--quick", action="store_true", help="24 points instead of 500")
+    parser.add_argument("--spec", help="another build spec (a name under lut/ or a path)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args(argv)
+    overrides = parse_overrides(args.set) or None
+    load0 = load_note()
+    rows, figures = scaling(scaling_spec(args.quick, args.spec, overrides))
+    figures["load_at_start"] = load0
+    figures["load_at_end"] = load_note()
+    write_results("lut_scaling", "Lookup-table builds: 1 vs 2 workers",
+                  ["problem", "measure", "value", "ratio", "ratio value"], rows, figures,
+                  scaling_notes(figures) + f" Measured with {load0} at the start and "
+                  f"{figures['load_at_end']} at the end.")
+
+
 if __name__ == "__main__":  # pragma: no cover
     import sys
 
-    main(quick="--quick" in sys.argv)
+    if "--scaling" in sys.argv:
+        main_scaling(sys.argv[1:])
+    else:
+        main(quick="--quick" in sys.argv)

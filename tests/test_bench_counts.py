@@ -15,6 +15,7 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 sys.path.insert(0, str(BENCH))
 
 import bench_davide  # noqa: E402
+import bench_lut  # noqa: E402
 import bench_one_cable  # noqa: E402
 import bench_online  # noqa: E402
 import bench_planar_steering  # noqa: E402
@@ -69,3 +70,23 @@ def test_online_rows_count_resolve_statuses_and_converged_steps():
     assert by_label[bench_online.COLD][3] == 3
     assert by_label[bench_online.CTRL][3] == 1
     assert by_label["variational step, from Python"][3] == 2
+
+
+def test_lut_scaling_rows_count_table_statuses():
+    import numpy as np
+
+    from castopt.lut.schema import STATUS_CODE, SUCCESS_CODE
+
+    failed = STATUS_CODE["numerical_error"]
+    runs = {}
+    for i, key in enumerate((("pool", 1), ("pool", 2), ("dask", 1), ("dask", 2))):
+        status = np.full(12, SUCCESS_CODE, dtype=np.int64)
+        status[: i % 3] = failed  # 0, 1, 2, 0 failed points
+        runs[key] = {"seconds": 10.0 / key[1], "status": status, "executor": key[0],
+                     "load_before": 0.1, "load_after": 0.2, "same_as_pool_1": i != 3}
+    rows, figures = bench_lut.scaling_rows(runs, "one_cable", 6)
+    cells = [r[2] for r in rows if "successful points" in r[1]]
+    assert cells == ["12 / 12", "11 / 12", "10 / 12", "12 / 12"]
+    assert figures["pool"]["successes"] == {"1_worker": 12, "2_workers": 11}
+    assert figures["dask"]["speedup_2_over_1"]["value"] == 2.0
+    assert [r[4] for r in rows if "successful points" in r[1]] == ["yes", "yes", "yes", "NO"]

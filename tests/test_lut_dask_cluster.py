@@ -7,8 +7,8 @@ last bit, with batches solved by both workers. The fault case kills one worker w
 the middle of the build: its batches are rescheduled on the other worker and the table still
 equals the serial build, with every point written once.
 
-Every process started here is killed (by its process group) when the module ends, also when a
-test fails.
+The processes are started by :class:`castopt.lut.cluster.DaskProcesses` and killed (by their
+process groups) when the module ends, also when a test fails.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import pytest
 from test_lut_build import assert_same_table, set_args
 
 from castopt.lut.build import batch_indices, build_table
+from castopt.lut.cluster import DaskProcesses
 from castopt.lut.journal import Journal
 from castopt.lut.spec import load_spec
 from castopt.lut.table import LookupTable, check_table
@@ -41,77 +42,6 @@ TABLE = {"options.method": "numeric", "grid.x0.start": "0.6", "grid.x0.stop": "1
          "solver.max_crossings": "2", "solver.N": "24"}
 
 
-class DaskProcesses:
-    """A ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1, each its own session.
-
-    The scheduler listens on a port the kernel picks (``--port 0``) and writes its address to a
-    scheduler file; workers run one thread each, without a nanny (a killed worker stays dead)
-    and without dashboards. Should this process die without :meth:`close`, the scheduler stops
-    after 300 s without work and the workers 60 s after it.
-    """
-
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
-        self.file = folder / "scheduler.json"
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def _start(self, name: str, args: list[str]) -> subprocess.Popen:
-        log = open(self.folder / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen([sys.executable, "-m", *args], env=ENV, cwd=self.folder,
-                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        log.close()
-        self.procs[name] = proc
-        return proc
-
-    def log(self, name: str) -> str:
-        """The output of one process (for failure messages)."""
-        path = self.folder / f"{name}.log"
-        return path.read_text(errors="replace")[-3000:] if path.exists() else ""
-
-    def start_scheduler(self, timeout: float = 30.0) -> str:
-        """Start the scheduler; return its address once it has written it."""
-        proc = self._start("scheduler", ["distributed.cli.dask_scheduler", "--host",
-                                         "127.0.0.1", "--port", "0", "--no-dashboard",
-                                         "--idle-timeout", "300s",
-                                         "--scheduler-file", str(self.file)])
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            assert proc.poll() is None, self.log("scheduler")
-            try:
-                return str(json.loads(self.file.read_text())["address"])
-            except (OSError, ValueError, KeyError):
-                time.sleep(0.05)
-        raise AssertionError(f"no scheduler address after {timeout} s: {self.log('scheduler')}")
-
-    def start_worker(self, name: str) -> subprocess.Popen:
-        """Start one single-threaded worker process connected through the scheduler file."""
-        return self._start(name, ["distributed.cli.dask_worker", "--scheduler-file",
-                                  str(self.file), "--nthreads", "1", "--nworkers", "1",
-                                  "--no-nanny", "--no-dashboard", "--name", name,
-                                  "--death-timeout", "60", "--local-directory",
-                                  str(self.folder / name)])
-
-    def worker_pids(self, address: str, n: int, timeout: float = 60.0) -> dict[str, int]:
-        """Wait for ``n`` workers; ``{worker name: pid}`` as the scheduler reports them."""
-        from distributed import Client
-
-        with Client(address, timeout="30s") as client:
-            client.wait_for_workers(n, timeout=timeout)
-            info = client.scheduler_info(n_workers=-1)["workers"]
-            pids = client.run(os.getpid)
-        return {info[addr]["name"]: int(pid) for addr, pid in pids.items()}
-
-    def close(self) -> None:
-        """Kill every process started here (its whole process group) and reap it."""
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                try:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            proc.wait(timeout=30)
-
-
 @pytest.fixture(scope="module")
 def serial(tmp_path_factory) -> Path:
     """The table built in this process, one point after the other."""
@@ -122,18 +52,17 @@ def serial(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """A scheduler and the workers ``a`` and ``b`` as separate processes; killed at the end."""
-    procs = DaskProcesses(tmp_path_factory.mktemp("dask"))
+    """A scheduler and the workers ``w0`` and ``w1`` as separate processes; killed at the end."""
+    procs = DaskProcesses(tmp_path_factory.mktemp("dask"), env=ENV)
     try:
-        address = procs.start_scheduler()
-        for name in ("a", "b"):
-            procs.start_worker(name)
-        pids = procs.worker_pids(address, 2)
-        assert sorted(pids) == ["a", "b"]
-        assert {pids[n] for n in pids} == {procs.procs[n].pid for n in ("a", "b")}
+        address = procs.start(2)
+        pids = procs.worker_pids(2)
+        assert sorted(pids) == ["w0", "w1"]
+        assert {pids[n] for n in pids} == {procs.procs[n].pid for n in ("w0", "w1")}
         yield procs, address, pids
     finally:
         procs.close()
+    assert all(p.poll() is not None for p in procs.procs.values())
 
 
 def _cli_build(address: str, out: Path) -> subprocess.Popen:
@@ -198,7 +127,7 @@ def test_build_on_separate_scheduler_and_worker_processes_equals_serial(cluster,
 def test_a_worker_killed_mid_build_loses_no_point(cluster, serial, tmp_path):
     procs, address, pids = cluster
     out = tmp_path / "killed.h5"
-    victim = procs.procs["a"]
+    victim = procs.procs["w0"]
     spec = load_spec("one_cable", TABLE)
     n_batches = len(batch_indices(spec))
 
@@ -208,7 +137,7 @@ def test_a_worker_killed_mid_build_loses_no_point(cluster, serial, tmp_path):
     report, seen, at_kill = _watch(_cli_build(address, out), out, on_batches=2, action=kill)
     assert victim.wait(timeout=10) == -signal.SIGKILL
     assert 2 <= at_kill < n_batches  # killed while batches were still being solved
-    assert pids["b"] in seen
+    assert pids["w1"] in seen
     # every point written once: the writer refuses to complete on a count that disagrees with
     # the done marks, and the report counts each batch as it is written
     assert report["complete"] and report["n_done"] == report["solved_points"] == spec.n_points
@@ -218,3 +147,17 @@ def test_a_worker_killed_mid_build_loses_no_point(cluster, serial, tmp_path):
     table = LookupTable.load(out, expect=spec)
     assert table.valid.all()
     assert check_table(out)["ok"]
+
+
+def test_dask_processes_validate_before_starting_anything(tmp_path):
+    from castopt.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="idle_timeout"):
+        DaskProcesses(tmp_path, idle_timeout=0.0)
+    procs = DaskProcesses(tmp_path)
+    with pytest.raises(ParameterError, match=r"workers.*\[1, 64\]"):
+        procs.start(0)
+    with pytest.raises(RuntimeError, match="scheduler before"):
+        procs.start_worker("w0")
+    assert procs.procs == {}
+    procs.close()
