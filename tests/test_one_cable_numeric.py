@@ -18,7 +18,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from castopt.analytic.one_cable import solve_time_optimal
+from castopt.analytic.one_cable import solve_time_optimal, solve_time_optimal_batch
 from castopt.cli import main
 from castopt.errors import ParameterError, SolveError
 from castopt.models.one_cable import OneCable
@@ -240,6 +240,83 @@ def test_at_target_refuses_other_states():
         OneCable().at_target(1.0, 0.1, 1.0)
 
 
+# ---------------------------------------------------------- least times below the resolution
+# Next to the target the least time jumps between a direct approach of a few tolerances and a
+# loop round the origin of seconds; the NLPs meet the target to 1e-9 and from such a start return
+# the loop with status success. Starts from which the target may be reached within the
+# resolution (1 ms at a = 1) are refused with status numerical_error and say so.
+
+TINY = [
+    (1.0, 1e-12, 1.0, 1.0, 1.0),             # at the target, moving on at 1e-12 m/s: 1e-12 s
+    (-1.0, -1e-12, -1.0, 1.0, 1.0),          # mirrored
+    (1.0 - 0.5e-14, 1e-7, 1.0, 1.0, 1.0),    # on the braking curve, 1e-7 s from the target
+    (1.0 - 2e-7, 5e-4, 1.0, 1.0, 1.0),       # a coast of 0.15 ms, then braking: 0.65 ms
+    (-0.4, -1e-12, -0.4, 0.5, 3.0),
+    (0.5 - 2e-10, 1e-5, 0.5, 2.0, 0.7),      # a coast of 6 us, then braking: 35 us
+]
+
+
+@pytest.mark.parametrize(("x0", "v0", "xt", "m", "u_max"), TINY)
+def test_least_time_below_the_resolution_is_refused_not_a_loop(x0, v0, xt, m, u_max):
+    model = OneCable(m=m, u_max=u_max)
+    assert solve_time_optimal(x0, v0, xt, m=m, u_max=u_max).tf < model.resolution
+    result = model.numeric(x0, v0, xt, raise_on_failure=False)
+    assert result.status is SolveStatus.NUMERICAL_ERROR and not result.success
+    assert np.isnan(result.tf) and result.arcs == () and result.candidates == {}
+    assert "within the resolution" in result.message
+    assert f"below {model.resolution:.3g} s" in result.message
+    assert result.refined.message == result.message
+    with pytest.raises(SolveError, match="within the resolution") as info:
+        model.numeric(x0, v0, xt)
+    assert info.value.status is SolveStatus.NUMERICAL_ERROR
+
+
+def test_resolution_scales_with_the_acceleration():
+    assert OneCable().resolution == pytest.approx(1e-3, rel=1e-12)
+    # x -> k^2 x, t -> k t with a fixed: a four times larger a halves the resolved time
+    assert OneCable(m=0.5, u_max=2.0).resolution == pytest.approx(0.5e-3, rel=1e-12)
+    dx, dv = OneCable(m=2.0, u_max=0.5).unresolved_box()
+    assert (dx, dv) == (pytest.approx(1.5e-6), pytest.approx(0.5e-3))
+
+
+@pytest.mark.parametrize(("m", "u_max"), [(1.0, 1.0), (2.0, 0.7), (0.5, 3.0)])
+def test_every_start_faster_than_the_resolution_is_within_it(m, u_max):
+    model = OneCable(m=m, u_max=u_max)
+    dx, dv = model.unresolved_box()
+    rng = np.random.default_rng(11)
+    n = 20_000  # half around the target, half short of it and moving towards it
+    xt = rng.choice([-1.0, 1.0], n) * rng.uniform(0.05, 2.0, n)
+    near = np.arange(n) % 2 == 0
+    s = np.sign(xt)
+    x0 = xt + np.where(near, rng.uniform(-3.0, 3.0, n), -s * rng.uniform(0.0, 1.2, n)) * dx
+    v0 = np.where(near, rng.uniform(-3.0, 3.0, n), s * rng.uniform(0.0, 1.2, n)) * dv
+    exact = solve_time_optimal_batch(x0, v0, xt, m=m, u_max=u_max)
+    assert exact.solved == n
+    inside = np.array([model.within_resolution(*s) for s in zip(x0, v0, xt, strict=True)])
+    fast = exact.tf < model.resolution
+    assert fast.sum() > 300 and (~inside).sum() > 5_000  # both kinds are sampled
+    assert inside[fast].all()
+    assert np.all(exact.tf[~inside] >= model.resolution)
+
+
+@pytest.mark.parametrize("factor", [3.0, 10.0, 30.0])
+@pytest.mark.parametrize("coast", [0.3, 0.6])
+@pytest.mark.parametrize(("m", "u_max", "xt"), [(1.0, 1.0, 1.0), (0.5, 3.0, -0.4)])
+def test_short_least_times_above_the_resolution_are_found(models, factor, coast, m, u_max, xt):
+    # coast for coast * tf, then brake to rest on the target: tf = factor * resolution
+    model = models[(m, u_max)]
+    a, s, tf = u_max / m, np.sign(xt), factor * models[(m, u_max)].resolution
+    w = a * tf * (1.0 - coast)
+    x0, v0 = xt - s * (w * w / (2.0 * a) + w * tf * coast), s * w
+    assert not model.within_resolution(x0, v0, xt)
+    exact = solve_time_optimal(x0, v0, xt, m=m, u_max=u_max)
+    assert exact.tf == pytest.approx(tf, rel=1e-9) and len(exact.arcs) == 2
+    numeric = model.numeric(x0, v0, xt)
+    assert numeric.success
+    assert numeric.tf == pytest.approx(exact.tf, rel=1e-8, abs=0.0)
+    assert numeric.arc_sequence() == exact.arc_sequence()
+
+
 # ---------------------------------------------------------------------------------- the CLI
 
 def _cli(capsys, *args: str) -> tuple[int, dict]:
@@ -252,6 +329,16 @@ def test_cli_symmetric_start_numeric(capsys):
     assert code == 0 and out["status"] == "success"
     assert out["tf"] == pytest.approx(2 * np.sqrt(2), rel=1e-10)
     assert out["candidates"]["1"] == {"status": "success", "tf": out["tf"], "stage": "refined"}
+
+
+def test_cli_start_within_the_resolution_of_the_target(capsys):
+    code = main(["solve", "one_cable", "--x0", "1", "--v0", "1e-12", "--xt", "1", "--method",
+                 "numeric", "--json"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "within the resolution" in err and "status: numerical_error" in err
+    code, out = _cli(capsys, "--x0", "1", "--v0", "1e-12", "--xt", "1", "--method", "analytic")
+    assert code == 0 and out["tf"] == pytest.approx(1e-12, rel=1e-9)
 
 
 @pytest.mark.parametrize("method", ["analytic", "numeric"])
@@ -287,6 +374,8 @@ def instances(draw: st.DrawFn) -> tuple[float, float, float, float, float]:
 
 def _numeric_equals_analytic(x0: float, v0: float, xt: float, m: float, u_max: float) -> None:
     model = _models.setdefault((m, u_max), OneCable(m=m, u_max=u_max))
+    # (starts within the resolution of the target are refused, see the tests above)
+    assume(not model.within_resolution(x0, v0, xt))
     exact = solve_time_optimal(x0, v0, xt, m=m, u_max=u_max)
     numeric = model.numeric(x0, v0, xt, raise_on_failure=False)
     assert numeric.status is SolveStatus.SUCCESS, (numeric.status, numeric.message)

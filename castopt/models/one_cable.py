@@ -84,6 +84,14 @@ SCHEMA = Schema(
 )
 
 
+#: The NLPs meet the terminal state to IPOPT's constraint tolerance (1e-9 m and m/s). A least
+#: time in which full tension moves the mass by less than 500 times that is not resolved: near
+#: the target the least time jumps between a direct approach of a few tolerances and a loop round
+#: the origin of seconds, on differences of the start at the tolerance (see
+#: :attr:`OneCable.resolution`, :meth:`OneCable.unresolved_box`).
+RESOLVED_DISTANCE = 5e-7
+
+
 class Candidate(NamedTuple):
     """Outcome of one number of crossings of the numerical search.
 
@@ -265,12 +273,89 @@ class OneCable:
                 out.append(sides)
         return out
 
+    @property
+    def resolution(self) -> float:
+        """Shortest least time [s] :meth:`numeric` resolves: ``sqrt(2 d / a)``, the time in
+        which full tension (``a = u_max / m``) moves the mass by ``d = RESOLVED_DISTANCE``
+        (5e-7 m, 500 times the NLPs' terminal tolerance); 1 ms for ``a = 1 m/s**2``."""
+        return math.sqrt(2.0 * RESOLVED_DISTANCE * self.m / self.u_max)
+
+    def unresolved_box(self) -> tuple[float, float]:
+        """``(dx, dv) = (1.5 a R**2, a R)`` for :attr:`resolution` ``R``: any motion with
+        ``|x''| <= a`` that stops at ``xt`` after ``t <= R`` starts with ``|v0| <= dv`` and
+        ``|x0 - xt| <= dx`` (see :meth:`within_resolution`)."""
+        a = self.u_max / self.m
+        R = self.resolution
+        return 1.5 * a * R * R, a * R
+
+    def within_resolution(self, x0: float, v0: float, xt: float) -> bool:
+        """Whether ``(x0, v0)`` is within the resolution of the target ``(xt, 0)``:
+        ``s (xt - x0)`` in ``[0, dx]`` and ``s v0`` in ``[0, dv]`` with ``s = sign(xt)``
+        (:meth:`unresolved_box`): a distance and a speed of at most 500 times the NLPs'
+        tolerance (for ``a = 1``) and the least time either below :attr:`resolution` or set by
+        them (a slow coast).
+
+        Within ``dx`` of a target farther than ``dx`` from the origin the tension only brakes a
+        motion away from the origin, so a start beyond the target, or moving towards the
+        origin, cannot reach it at rest without a loop; for ``|xt| <= dx`` both signs count.
+        Every start whose least time is below the resolution passes this test.
+        """
+        dx, dv = self.unresolved_box()
+        s = 1.0 if xt > 0 else -1.0
+        d, w = s * (xt - x0), s * v0
+        if abs(xt) <= dx:
+            return abs(d) <= dx and abs(w) <= dv
+        return 0.0 <= d <= dx and 0.0 <= w <= dv
+
+    def unresolved(self, x0: float, v0: float, xt: float) -> OneCableResult:
+        """The result of a start within the resolution of the target: not solved.
+
+        Status ``numerical_error``, ``tf = nan``, no arcs, the reason in ``message``; ``grid``
+        and ``refined`` are one unsolved :class:`~castopt.ocp.Solution` (NaN times) carrying
+        the same message.
+        """
+        if not self.within_resolution(x0, v0, xt):
+            raise ParameterError("x0, v0", f"({x0}, {v0}) is not within the resolution of the "
+                                           f"target xt = {xt}; solve it with numeric()")
+        dx, dv = self.unresolved_box()
+        message = (f"one_cable: the start x0={x0}, v0={v0} is within the resolution of the "
+                   f"target xt={xt} (short of it by at most {dx:.3g} m, at rest or moving "
+                   f"towards it at no more than {dv:.3g} m/s), which the numerical method does "
+                   f"not resolve: every least time below {self.resolution:.3g} s (the time full "
+                   f"tension needs to move the mass by {RESOLVED_DISTANCE:g} m) starts here, and "
+                   "here the least time jumps between a direct approach and a loop round the "
+                   "origin on differences of the start at the NLP's tolerance; nothing was "
+                   "solved; the closed form (method analytic) resolves it")
+        ocp = self.problem((1 if xt > 0 else -1,))
+        sol = Solution(
+            problem=ocp.name, status=SolveStatus.NUMERICAL_ERROR,
+            return_status="below_resolution", tf=math.nan, t=np.full(2, math.nan),
+            x=np.tile([x0, v0], (2, 1)).astype(float), u=np.full((1, 1), math.nan),
+            phase_of_interval=np.zeros(1, dtype=int), phase_durations=np.full(1, math.nan),
+            statics={}, parameters={k: np.asarray(v, dtype=float)
+                                    for k, v in {"x0": x0, "v0": v0, "xt": xt}.items()},
+            cost=math.nan, iterations=0, wall_time=0.0, max_violation=math.nan,
+            state_names=ocp.states, control_names=ocp.controls, method="below_resolution",
+            arcs=(), message=message)
+        return OneCableResult(SolveStatus.NUMERICAL_ERROR, math.nan, (), (), (), sol, sol,
+                              {}, message)
+
     def guess(self, sides: tuple[int, ...], x0: float, v0: float, xt: float) -> dict[str, Any]:
-        """A rough initial guess: a path through the required crossings, mid tension."""
+        """A rough initial guess: a path through the required crossings, mid tension.
+
+        Without crossings, from a start moving towards the target on its side, the duration is
+        a coast at ``v0`` over the distance twice, plus a brake from ``v0`` (within a factor of
+        about two of the least time): short approaches start near their time scale.
+        """
         a = self.u_max / self.m
         L = max(abs(x0), abs(xt), v0 * v0 / (2 * a), 1e-3)
         K = len(sides)
         Tk = 2.0 * math.sqrt(L / a)
+        if K == 1 and v0 * (xt - x0) > 0.0 and x0 * xt > 0.0:
+            T = min(Tk, max(2.0 * abs(xt - x0) / abs(v0) + abs(v0) / a, 1e-6))
+            return {"phase_durations": np.array([T]),
+                    "x": lambda tau: np.array([x0 + (xt - x0) * tau, v0 * (1.0 - tau)]),
+                    "u": np.array([0.5 * self.u_max])}
         ws = []
         for k, side in enumerate(sides):
             if K == 1:
@@ -313,15 +398,27 @@ class OneCable:
         than the (feasible) grid solution of a candidate whose refinement failed gets that
         failure's status. A start at rest on the target has ``tf = 0`` and no arcs.
 
+        A least time below :attr:`resolution` ``R`` is not resolved: a start within the
+        resolution of the target (:meth:`within_resolution`; every start whose least time is
+        below ``R`` is) is not solved; the result has status ``numerical_error``, ``tf = nan``
+        and a message saying so (see :meth:`unresolved`; the closed form, :meth:`analytic`,
+        resolves such starts).
+
         Raises
         ------
         SolveError
-            When no candidate was refined successfully (unless ``raise_on_failure`` is False;
-            the result then has the failure's status and ``tf = nan``).
+            When no candidate was refined successfully, or the least time is below the
+            resolution (unless ``raise_on_failure`` is False; the result then has the failure's
+            status and ``tf = nan``).
         """
         x0, v0, xt = check_instance(x0, v0, xt)
         if x0 == xt and v0 == 0.0:
             return self.at_target(x0, v0, xt)
+        if self.within_resolution(x0, v0, xt):
+            result = self.unresolved(x0, v0, xt)
+            if raise_on_failure:
+                raise SolveError(result.message, result.status, result.refined)
+            return result
         params = {"x0": x0, "v0": v0, "xt": xt}
         best: tuple[float, Solution, Solution, tuple[int, ...]] | None = None
         candidates: dict[int, Candidate] = {}
