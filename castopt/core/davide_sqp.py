@@ -466,6 +466,8 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
     it = 0
     defect = math.inf
     evals = 0
+    tabu = np.full(3, -1, dtype=np.int64)  # the last variables a ratio test put on a bound
+    ls_done = False
     while evals < 50 * max_iter:
         xe = program_end(z, dur_var, dur_w, u_var, u_fix, substeps, alpha_var, alpha_fix,
                          b, r, omega0, m, g, x0_in, use_x0, J, True)
@@ -491,13 +493,56 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
             for a in range(6):
                 if sv[a] > 1e-11 * max(sv[0], 1e-300):
                     rank += 1
+        if rank < 6 and defect <= ctol and nf > 0:
+            # on the goal with a rank-deficient working set (few free variables, e.g. a short
+            # remaining horizon): the minimum-norm multipliers decide which bound, if any, to
+            # release
+            lam_ls = np.linalg.lstsq(JF.T, -gF)[0]
+            for a in range(6):
+                lam[a] = lam_ls[a]
+            gl = gf + J.T @ lam
+            worst, worst_j = mtol, -1
+            res = 0.0
+            for jj in range(nf):
+                res = max(res, abs(gl[free[jj]]))
+            for j in range(n):
+                if ws[j] == AT_LOWER and -gl[j] > worst:
+                    worst, worst_j = -gl[j], j
+                elif ws[j] == AT_UPPER and gl[j] > worst:
+                    worst, worst_j = gl[j], j
+            if worst_j < 0 and res <= gtol:
+                status = SQP_CONVERGED
+                break
+            if worst_j >= 0 and worst_j != tabu[0]:
+                ws[worst_j] = FREE
+                continue
+        if rank < 6 and nf > 0 and defect > ctol and not ls_done:
+            # least-squares step on the free variables first: the goal may be reachable with
+            # them alone (near the end of a horizon); bounds by the ratio test
+            ls_done = True
+            d = np.linalg.lstsq(JF, -c)[0]
+            tmax = 1.0
+            for jj in range(nf):
+                j = free[jj]
+                if d[jj] > 0.0 and math.isfinite(hi[j]) and z[j] + d[jj] > hi[j]:
+                    tmax = min(tmax, (hi[j] - z[j]) / d[jj])
+                elif d[jj] < 0.0 and math.isfinite(lo[j]) and z[j] + d[jj] < lo[j]:
+                    tmax = min(tmax, (lo[j] - z[j]) / d[jj])
+            if tmax > 0.0:
+                for jj in range(nf):
+                    z[free[jj]] += tmax * d[jj]
+                it += 1
+                continue
         if rank < 6:
             # the working set leaves too few free variables to move the end state in every
             # direction: release the bound variable whose inward move reduces |c|^2 fastest
             # (the steepest-descent direction of the end-state error points inwards for it)
+            ls_done = False
             gc = J.T @ c
             best, best_j = 0.0, -1
             for j in range(n):
+                if j == tabu[0] or j == tabu[1] or j == tabu[2]:
+                    continue  # just blocked: releasing it again would cycle
                 if ws[j] == AT_LOWER:
                     score = -gc[j]
                 elif ws[j] == AT_UPPER:
@@ -607,6 +652,9 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
             z[free[jj]] += tmax * d[jj]
         if block >= 0:
             j = free[block]
+            tabu[2] = tabu[1]
+            tabu[1] = tabu[0]
+            tabu[0] = j
             if d[block] > 0.0:
                 z[j] = hi[j]
                 ws[j] = AT_UPPER

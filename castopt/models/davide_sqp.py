@@ -61,16 +61,20 @@ class SQPSettings:
         A start whose end state is farther than ``stage_step`` [m, m/s] from the goal reaches
         it in stages of at most that size; each stage but the last takes at most
         ``stage_iter`` Newton iterations (to ``stage_ctol``): a predictor for the next.
+    max_stages
+        At most this many stages (a start farther than ``max_stages * stage_step`` from the goal
+        is no warm start: larger stages, and likely a reported failure).
     """
 
-    max_iter: int = 40
+    max_iter: int = 60
     ctol: float = 1e-11
     gtol: float = 1e-10
     mtol: float = 1e-9
     bound_tol: float = 1e-4
     stage_step: float = 0.02
     stage_ctol: float = 1e-6
-    stage_iter: int = 3
+    stage_iter: int = 8
+    max_stages: int = 64
 
 
 @dataclass
@@ -120,9 +124,10 @@ class DavideSQP:
         self.settings = settings or SQPSettings()
 
     # ------------------------------------------------------------------ programs
-    def grid_program(self, free_alpha: bool) -> Program:
-        """The grid: ``z = (u_0, ..., u_{N-1}, tf[, alpha])``."""
-        N, umax = self.N, self.geom.u_max
+    def grid_program(self, free_alpha: bool, n: int | None = None) -> Program:
+        """The grid: ``z = (u_0, ..., u_{n-1}, tf[, alpha])`` on ``n`` (default ``N``) equal
+        intervals."""
+        N, umax = (self.N if n is None else int(n)), self.geom.u_max
         n_u = 3 * N
         lo = np.r_[np.full(n_u, self.u_lower), self.tf_bounds[0]]
         hi = np.r_[np.full(n_u, umax), self.tf_bounds[1]]
@@ -168,23 +173,30 @@ class DavideSQP:
         goal = np.r_[np.asarray(target, dtype=float), 0.0, 0.0, 0.0]
         use_x0 = x0 is not None
         xin = np.asarray(x0, dtype=float) if use_x0 else np.zeros(6)
-        z = np.clip(np.asarray(z0, dtype=float), prog.lo, prog.hi)
+        z_start = np.clip(np.asarray(z0, dtype=float), prog.lo, prog.hi)
         t0 = time.perf_counter()
-        start = self._states(prog, z, alpha_fix, x0)[-1]
+        start = self._states(prog, z_start, alpha_fix, x0)[-1]
         gap = float(np.max(np.abs(start - goal)))
-        stages = max(1, math.ceil(gap / st.stage_step)) if math.isfinite(gap) else 1
         total = 0
-        for k in range(1, stages + 1):
-            last = k == stages
-            gk = goal if last else start + (k / stages) * (goal - start)
-            z, lam, ws, status, it, defect = sqp_solve(
-                z, prog.lo, prog.hi, gk, prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix,
-                prog.substeps, prog.substeps_h, prog.alpha_var, float(alpha_fix), geom.b, geom.r,
-                geom.omega0, geom.m, geom.g, xin, use_x0, st.bound_tol,
-                st.ctol if last else st.stage_ctol, st.gtol if last else st.stage_ctol, st.mtol,
-                st.max_iter if last else st.stage_iter)
-            total += int(it)
-            if not last and not math.isfinite(defect):
+        # a failed staged solve is retried once from the same start with stages four times
+        # smaller (more of them, each changing the working set less)
+        for step in (st.stage_step, st.stage_step / 4):
+            z = z_start
+            stages = min(max(1, math.ceil(gap / step)), st.max_stages) if math.isfinite(gap) \
+                else 1
+            for k in range(1, stages + 1):
+                last = k == stages
+                gk = goal if last else start + (k / stages) * (goal - start)
+                z, lam, ws, status, it, defect = sqp_solve(
+                    z, prog.lo, prog.hi, gk, prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix,
+                    prog.substeps, prog.substeps_h, prog.alpha_var, float(alpha_fix), geom.b,
+                    geom.r, geom.omega0, geom.m, geom.g, xin, use_x0, st.bound_tol,
+                    st.ctol if last else st.stage_ctol, st.gtol if last else st.stage_ctol,
+                    st.mtol, st.max_iter if last else st.stage_iter)
+                total += int(it)
+                if not last and not math.isfinite(defect):
+                    break
+            if status == SQP_CONVERGED or stages == 1 and step == st.stage_step and gap <= 0:
                 break
         return z, lam, ws, int(status), total, float(defect), time.perf_counter() - t0
 
@@ -203,24 +215,28 @@ class DavideSQP:
         """The grid optimum near ``(u, tf, alpha0)`` (``u``: ``(N, 3)`` tensions).
 
         ``x0`` replaces the throw state (a measured state: the angle then only sets the
-        attachment points). The result's ``warm`` holds the SQP's variables, working set and
-        end-state multipliers.
+        attachment points); with it ``u`` may have any number ``n >= 1`` of rows (a shrinking
+        horizon: the rest of a plan on its own grid re-solves in a few Newton steps, where a
+        resampling onto a new grid moves every switch). The result's ``warm`` holds the SQP's
+        variables, working set and end-state multipliers.
         """
         u = np.asarray(u, dtype=float)
-        if u.shape != (self.N, 3):
-            raise ParameterError("u", f"expected shape ({self.N}, 3), got {u.shape}")
-        prog = self.grid_program(free_alpha)
+        n = self.N if x0 is None else (u.shape[0] if u.ndim == 2 else -1)
+        if u.shape != (n, 3) or n < 1:
+            raise ParameterError("u", f"expected shape ({self.N if x0 is None else 'n'}, 3), "
+                                      f"got {u.shape}")
+        prog = self.grid_program(free_alpha, n)
         z0 = np.r_[u.ravel(), float(tf)]
         if free_alpha:
             z0 = np.r_[z0, float(alpha0)]
         z, lam, ws, status, it, defect, dt = self._run(prog, z0, alpha0, target, x0)
         alpha = float(z[-1]) if free_alpha else float(alpha0)
-        tf_out = float(z[3 * self.N])
-        t = np.linspace(0.0, tf_out, self.N + 1)
+        tf_out = float(z[3 * n])
+        t = np.linspace(0.0, tf_out, n + 1)
         x = self._states(prog, z, alpha, x0)
         return self._solution(status, it, defect, dt, tf_out, t, x,
-                              z[:3 * self.N].reshape(self.N, 3).copy(), alpha, target,
-                              f"active_set_sqp(N={self.N}, rk4, M={self.substeps})",
+                              z[:3 * n].reshape(n, 3).copy(), alpha, target,
+                              f"active_set_sqp(N={n}, rk4, M={self.substeps})",
                               {"z": z, "lam": lam, "working_set": ws})
 
     def solve_arcs(self, target: np.ndarray, levels: np.ndarray, durations: np.ndarray,

@@ -1,0 +1,169 @@
+"""The active-set SQP of the DAVIDE grid and switching-time problems, and the table seed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from castopt.core.davide_sqp import program_end
+from castopt.errors import TableError
+from castopt.lut.davide_seed import check_compatible, optimum_from_table
+from castopt.lut.spec import SPEC_DIR
+from castopt.lut.table import LookupTable
+from castopt.models.davide import DavideGeometry
+from castopt.models.davide_ocp import DavideMinTime, SolverSettings
+from castopt.problems import load_problem_file
+
+ALPHA = 5.4
+TARGETS = (np.array([1.6, 0.0, 0.0]), np.array([1.62, 0.0, 0.0]))
+
+
+@pytest.fixture(scope="module")
+def solvers():
+    geom = DavideGeometry(g=0.0)
+    sqp = DavideMinTime(geom, SolverSettings(method="sqp"))
+    ipopt = DavideMinTime(geom, SolverSettings(method="ipopt", tol=1e-12))
+    first = ipopt.solve_fixed(TARGETS[0], ALPHA)
+    assert first.success
+    return sqp, ipopt, first
+
+
+@pytest.fixture(scope="module")
+def table():
+    return LookupTable.load(SPEC_DIR / "davide.h5")
+
+
+def _program(solver, free_alpha):
+    return solver.sqp.grid_program(free_alpha)
+
+
+def test_end_state_jacobian_matches_finite_differences(solvers):
+    sqp, _, first = solvers
+    g = sqp.geom
+    prog = _program(sqp, True)
+    z = np.r_[first.u.ravel(), first.tf, ALPHA]
+    J = np.zeros((6, z.size))
+    dummy = np.zeros((6, z.size))
+
+    def end(zz, want, out):
+        return program_end(zz, prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix, prog.substeps,
+                           prog.alpha_var, 0.0, g.b, g.r, g.omega0, g.m, g.g, np.zeros(6),
+                           False, out, want)
+
+    end(z, True, J)
+    fd = np.zeros_like(J)
+    for j in range(z.size):
+        e = 1e-6 * max(1.0, abs(z[j]))
+        zp, zm = z.copy(), z.copy()
+        zp[j] += e
+        zm[j] -= e
+        fd[:, j] = (end(zp, False, dummy) - end(zm, False, dummy)) / (2 * e)
+    assert np.max(np.abs(J - fd)) < 1e-7 * max(1.0, np.max(np.abs(J)))
+
+
+def test_warm_grid_solve_equals_the_tight_ipopt_optimum(solvers):
+    sqp, ipopt, first = solvers
+    ref = ipopt.solve_fixed(TARGETS[1], ALPHA, warm=first)
+    sol = sqp.solve_fixed(TARGETS[1], ALPHA, warm=first)
+    assert ref.success and sol.success
+    assert sol.method.startswith("active_set_sqp")
+    assert abs(sol.tf - ref.tf) < 1e-9
+    assert np.all(sol.u >= 0.0) and np.all(sol.u <= sqp.geom.u_max)
+    assert np.max(np.abs(sol.x[-1] - np.r_[TARGETS[1], 0, 0, 0])) < 1e-9
+
+
+def test_free_angle_solve_equals_ipopt(solvers):
+    sqp, ipopt, first = solvers
+    ref = ipopt.solve_free(TARGETS[1], first)
+    sol = sqp.solve_free(TARGETS[1], first)
+    assert ref.success and sol.success and sol.method.startswith("active_set_sqp")
+    assert abs(sol.tf - ref.tf) < 1e-8
+    assert abs(sol.statics["alpha0"] - ref.statics["alpha0"]) < 1e-6
+
+
+def test_replanning_from_a_measured_state_reaches_the_target(solvers):
+    sqp, _, first = solvers
+    k = 10  # a quarter of the flight in: plan the rest from the state there
+    x_mid = first.x[k]
+    rest = first.tf - first.t[k]
+    new_target = TARGETS[0] + np.array([0.0, 0.01, 0.01])
+    # a shrinking horizon: the nominal's remaining intervals, on their own grid
+    sol = sqp.sqp.solve_grid(new_target, first.u[k:], rest, ALPHA, x0=x_mid)
+    assert sol.success, sol.message
+    assert np.max(np.abs(sol.x[-1] - np.r_[new_target, 0, 0, 0])) < 1e-9
+    assert np.allclose(sol.x[0], x_mid) and sol.u.shape == (40 - k, 3)
+    assert sol.iterations <= 30
+
+
+def test_a_solve_that_does_not_converge_is_a_reported_failure(solvers):
+    from castopt.models.davide_sqp import DavideSQP, SQPSettings
+
+    sqp, _, first = solvers
+    tight = DavideSQP(sqp.geom, settings=SQPSettings(max_iter=1, stage_step=10.0))
+    sol = tight.solve_grid(np.array([1.9, 0.3, 0.2]), first.u, first.tf, ALPHA)
+    assert sol.status.value == "iteration_limit"
+    assert "active-set SQP: iteration limit" in sol.message
+
+
+def test_refinement_equals_the_casadi_refinement(solvers):
+    sqp, _, first = solvers
+    grid = sqp.solve_free(TARGETS[0], first)
+    fast, defect = sqp.refine(grid)
+    assert fast.success and fast.method.startswith("active_set_sqp")
+    assert defect <= sqp.settings.defect_tol
+    ref = sqp.refinement.refine(sqp.problem, grid, raise_on_failure=False)
+    assert ref.success
+    assert abs(fast.tf - ref.tf) < 1e-9
+
+
+def test_switching_check_flags_a_wrong_level(solvers):
+    sqp, _, first = solvers
+    grid = sqp.solve_free(TARGETS[0], first)
+    fast, _ = sqp.refine(grid)
+    steps = sqp.settings.refine_segments * sqp.settings.refine_substeps
+    worst, scale, _, _, _ = sqp.sqp.switching_check(fast, steps)
+    assert worst <= 1e-3 * scale
+    # the longest arc with cable 1 flipped: no longer extremal, the check must see it
+    levels = np.asarray(fast.u, dtype=float).copy()
+    a = int(np.argmax(np.diff(fast.t)))
+    levels[a, 0] = sqp.geom.u_max - levels[a, 0]
+    wrong = sqp.sqp.solve_arcs(TARGETS[0], levels, np.diff(fast.t), fast.statics["alpha0"],
+                               steps, free_alpha=True)
+    if wrong.success:
+        worst, scale, arc, cable, _ = sqp.sqp.switching_check(wrong, steps)
+        assert worst > 1e-3 * scale
+    else:
+        assert wrong.message
+
+
+def test_table_seeded_optimum_equals_the_rotated_entry_refined(table):
+    d = DavideMinTime.from_file(load_problem_file("davide_3d"))
+    i, j = 12, 4
+    dist, h = table.axes[0].values[i], table.axes[1].values[j]
+    beta = 2.1
+    on_grid = optimum_from_table(d, table, np.array([dist, 0.0, h]))
+    rotated = optimum_from_table(d, table, np.array([dist * math.cos(beta),
+                                                     dist * math.sin(beta), h]))
+    assert on_grid.source == rotated.source == "table"
+    assert on_grid.result.success and rotated.result.success
+    assert abs(on_grid.result.tf - rotated.result.tf) < 1e-9
+    assert abs(((rotated.result.alpha0 - on_grid.result.alpha0 - beta + math.pi)
+                % (2 * math.pi)) - math.pi) < 1e-6
+    assert rotated.solve_time_s > 0
+
+
+def test_outside_the_table_runs_the_full_search_and_says_why(table, monkeypatch):
+    d = DavideMinTime.from_file(load_problem_file("davide_3d"))
+    sentinel = object()
+    monkeypatch.setattr(d, "optimise", lambda target: sentinel)
+    out = optimum_from_table(d, table, np.array([2.5, 0.0, 0.0]))
+    assert out.result is sentinel and out.source == "global_search"
+    assert "distance" in out.reason and "outside" in out.reason
+
+
+def test_a_table_of_another_robot_is_refused(table):
+    other = DavideMinTime(DavideGeometry(m=2.0))
+    with pytest.raises(TableError, match="another robot"):
+        check_compatible(table, other)
