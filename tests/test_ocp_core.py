@@ -9,6 +9,7 @@ import pytest
 from castopt.errors import ParameterError, SolveError
 from castopt.ocp import (
     MultipleShooting,
+    Ocp,
     OptimalControlProblem,
     Phase,
     Solution,
@@ -260,3 +261,65 @@ def test_needle_re_solve_confirms_only_real_improvements(problem, method):
     found = ref._confirm_needle(problem, refined, fake, {"scale": 1.0})
     assert found.status in (SolveStatus.SUCCESS, SolveStatus.ACCEPTABLE)
     assert found.cost >= refined.cost - 1e-9
+
+
+def fuller(T: float = 3.0) -> Ocp:
+    """Fuller's problem: x'' = u, |u| <= 1, min int x^2 on [0, T] from (1, 0), free end.
+
+    From (1, 0) the optimal trajectory reaches the origin at t* ~ 2.7 after infinitely many
+    switches accumulating at t*, the arcs shrinking by the ratio 0.2444 (Fuller 1963), so for
+    T = 3 no finite bang-bang structure is optimal; for T = 2 < t* the optimum is bang-bang
+    with one switch.
+    """
+    ocp = Ocp("fuller")
+    x, v = ocp.state("x", 1.0), ocp.state("v", 0.0)
+    u = ocp.control("u", -1.0, 1.0)
+    ocp.der(x, v)
+    ocp.der(v, u)
+    ocp.fixed_time(T)
+    ocp.minimize(integral=x**2)
+    return ocp
+
+
+def test_fuller_switching_function_sees_a_tail_below_the_relative_tolerance():
+    """The 4-arc refinement of Fuller's problem has a wrong sign near tf of 1e-4 max|sigma|
+    (the costate vanishes at the free end): the cost-scaled first-order gain flags it."""
+    from castopt.ocp.verify import check_switching_function
+
+    ocp = fuller()
+    pr = ocp.problem()
+    ref = SwitchingTimeRefinement(verify=False)
+    four = ref.refine(pr, ocp.solve(N=10).solution)
+    assert four.success and len(four.arcs) == 4
+    check = check_switching_function(pr, four, ref.segments, ref.substeps)
+    assert not check.ok
+    assert check.worst > -1e-3 * check.scale  # the relative test alone passes it
+    assert check.gain > 1e-9 * max(abs(four.cost), 1.0)
+    assert check.t > four.arcs[-1].t_start  # the needle sits on the last arc
+    # and the needle the check points at really lowers the cost
+    found = ref._confirm_needle(pr, four, check, None)
+    assert found.cost < four.cost - 1e-6
+
+
+def test_fuller_chattering_is_not_a_bang_bang_success():
+    sol = fuller().solve(N=10, refine=True)
+    assert sol.status is SolveStatus.NOT_BANG_BANG, sol.message
+    assert "confirmed" in sol.message
+    # what is handed back is the best refined point, better than the 4-arc one
+    assert sol.objective < 0.7640294 - 1e-6
+
+
+def test_fuller_short_horizon_is_bang_bang_and_beats_the_grid():
+    """T = 2 ends before the chattering: one switch, verified, better than a fine grid."""
+    ocp = fuller(T=2.0)
+    sol = ocp.solve(N=10, refine=True)
+    assert sol.success, sol.message
+    assert [a.levels[0] for a in sol.arcs] == [-1.0, 1.0]
+    assert sol.objective < ocp.solve(N=100).objective
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("N", range(5, 18))
+def test_fuller_is_never_a_bang_bang_success_on_any_grid(N):
+    sol = fuller().solve(N=N, refine=True)
+    assert sol.status is SolveStatus.NOT_BANG_BANG, (N, sol.message)

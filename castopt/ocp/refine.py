@@ -12,8 +12,9 @@ A structure that is not bang-bang — a control at intermediate values for longe
 (a singular arc), or more switches than a limit (chattering) — is reported, not forced: the result
 has status :attr:`~castopt.ocp.status.SolveStatus.NOT_BANG_BANG` and the reason in ``message``.
 A structure that looks bang-bang on the grid but is not optimal (e.g. a singular arc spanning one
-or two intervals, read as a switch) is caught after the refinement by the sign of the switching
-function (:mod:`castopt.ocp.verify`): the same status, with the offending needle in ``message``.
+or two intervals, read as a switch, or a chattering tail that a coarse grid shows as a few
+switches) is caught after the refinement by the sign of the switching function
+(:mod:`castopt.ocp.verify`): the same status, with the offending needle in ``message``.
 """
 
 from __future__ import annotations
@@ -304,6 +305,10 @@ class SwitchingTimeRefinement:
         ``not_bang_bang``.
     verify_tol
         Relative tolerance of that check (a value below ``-verify_tol * max|sigma|`` fails).
+    verify_gain_tol
+        Cost tolerance of that check: a needle whose first-order gain exceeds
+        ``verify_gain_tol * max(|cost|, 1)`` fails it too, however small its ``sigma`` is next
+        to ``max|sigma|`` (where the costate is small, e.g. a chattering tail before a free end).
     max_insertions
         Arcs the check may insert (each confirmed by a lower cost) before the structure is
         reported ``not_bang_bang``.
@@ -320,6 +325,7 @@ class SwitchingTimeRefinement:
     worse_margin: float = 1e-3
     verify: bool = True
     verify_tol: float = 1e-3
+    verify_gain_tol: float = 1e-9
     max_insertions: int = 2
     _cache: dict[tuple, tuple[OptimalControlProblem, BuiltNLP]] = field(
         default_factory=dict, repr=False)
@@ -547,7 +553,8 @@ class SwitchingTimeRefinement:
         inserted = 0
         while True:
             check = check_switching_function(problem, refined, self.segments, self.substeps,
-                                             tol=self.verify_tol, cache=self._needles)
+                                             tol=self.verify_tol, cache=self._needles,
+                                             gain_tol=self.verify_gain_tol)
             if check.ok:
                 if inserted:
                     refined.message = (f"{inserted} arc(s) inserted where the switching "

@@ -15,6 +15,14 @@ continuity constraint of a shooting segment is the costate at the segment's end 
 Lagrangian is ``f + lam_g' g``), and the discrete adjoint of the RK4 steps carries it back to every
 integration step inside the segment. Since the controls of a bang-bang arc sit at their bounds,
 the candidates ``v`` are ``u`` with one control moved to its other bound.
+
+Two measures say whether a wrong sign matters. ``sigma`` relative to its largest magnitude on the
+trajectory is blind where the costate is small, e.g. near the end of a horizon with a free final
+state (``lambda(tf) = 0``): there a chattering tail (Fuller's problem) hides below any relative
+tolerance. So the check also measures, in units of the cost, the first-order gain of the best
+needle: ``-sum sigma dt`` over the stretch of consecutive integration steps with ``sigma < 0``
+(on one arc, for one control) that gains most. Either measure above its tolerance is a wrong
+sign, which the refinement then confirms, or not, by a re-solve.
 """
 
 from __future__ import annotations
@@ -42,7 +50,13 @@ class SwitchingCheck:
     scale
         Largest ``|sigma|`` over the trajectory (what ``worst`` is compared to).
     t, control, level
-        Where the worst value sits: time, control name, and the level ``v`` it moves to.
+        Where the needle to try sits: time, control name, and the level ``v`` it moves to (at
+        the worst value, or, when only the gain is above its tolerance, at the most negative
+        value of the stretch that gains most).
+    gain
+        First-order cost gain of the best needle: ``-sum sigma dt`` over the stretch of
+        consecutive steps with ``sigma < 0`` (one arc, one control) that gains most; 0 when no
+        value is negative.
     """
 
     ok: bool
@@ -51,6 +65,7 @@ class SwitchingCheck:
     t: float = float("nan")
     control: str = ""
     level: float = float("nan")
+    gain: float = 0.0
 
     @property
     def message(self) -> str:
@@ -59,8 +74,8 @@ class SwitchingCheck:
             return ""
         return (f"switching function has the wrong sign: moving {self.control} to {self.level:g} "
                 f"at t = {self.t:.6g} lowers the cost (sigma = {self.worst:.3g}, "
-                f"max |sigma| = {self.scale:.3g}); the arc structure is not optimal "
-                f"(singular arc?)")
+                f"max |sigma| = {self.scale:.3g}, first-order gain {self.gain:.3g}); the arc "
+                f"structure is not optimal (singular arc or chattering?)")
 
 
 def _needle_function(problem: OptimalControlProblem, phase: int, substeps: int) -> ca.Function:
@@ -115,6 +130,7 @@ def check_switching_function(
     path_tol: float = 1e-9,
     bound_tol: float = 1e-7,
     cache: dict[tuple, tuple[OptimalControlProblem, ca.Function]] | None = None,
+    gain_tol: float = 1e-9,
 ) -> SwitchingCheck:
     """Check the sign of the switching function of a switching-time solution.
 
@@ -138,6 +154,9 @@ def check_switching_function(
     cache
         Where the per-phase needle functions are kept between calls (keyed by problem, phase
         and ``substeps``); default: built for this call only.
+    gain_tol
+        A first-order needle gain above ``gain_tol * max(|cost|, 1)`` is a wrong sign, however
+        small ``sigma`` is next to ``max|sigma|``.
     """
     lam_g = solution.warm.get("lam_g")
     cont = solution.warm.get("continuity")
@@ -155,6 +174,7 @@ def check_switching_function(
     xscale = np.maximum(np.max(np.abs(solution.x), axis=0), 1.0)
     funcs = {} if cache is None else cache
     worst = (np.inf, np.nan, "", np.nan)
+    best = (0.0, np.nan, np.nan, "", np.nan)  # (gain, sigma, t, control, level) of the best needle
     scale = 0.0
     tf = float(np.sum(durations))
     for a in range(n_arcs):
@@ -171,6 +191,8 @@ def check_switching_function(
                 continue
             v = u.copy()
             v[j] = lo[j] if abs(u[j] - hi[j]) <= abs(u[j] - lo[j]) else hi[j]
+            dt = durations[a] / G / substeps
+            run = (0.0, np.inf, np.nan)  # (gain, most negative sigma, its time) of this stretch
             for i in range(G):
                 seg = a * G + i
                 lam = lam_g[cont[seg]:cont[seg] + nx]
@@ -187,13 +209,23 @@ def check_switching_function(
                 first = 1 if i == 0 else 0  # the arc's start is a switch: sigma = 0 there
                 t0 = solution.t[seg]
                 for m in range(first, substeps):
+                    if not ok_path[m] or not np.isfinite(sig[m]) or sig[m] >= 0.0:
+                        run = (0.0, np.inf, np.nan)  # a stretch of sigma < 0 ends here
                     if not ok_path[m] or not np.isfinite(sig[m]):
                         continue
                     scale = max(scale, abs(sig[m]))
+                    tm = t0 + m * dt
                     if sig[m] < worst[0]:
-                        worst = (float(sig[m]), t0 + m * durations[a] / G / substeps,
-                                 problem.controls[j], float(v[j]))
+                        worst = (float(sig[m]), tm, problem.controls[j], float(v[j]))
+                    if sig[m] < 0.0:
+                        run = (run[0] - float(sig[m]) * dt,
+                               *((float(sig[m]), tm) if sig[m] < run[1] else run[1:]))
+                        if run[0] > best[0]:
+                            best = (run[0], run[1], run[2], problem.controls[j], float(v[j]))
     if not np.isfinite(worst[0]):
         return SwitchingCheck(True, 0.0, scale)
-    ok = worst[0] >= -tol * scale
-    return SwitchingCheck(ok, worst[0], scale, worst[1], worst[2], worst[3])
+    if worst[0] < -tol * scale:
+        return SwitchingCheck(False, worst[0], scale, worst[1], worst[2], worst[3], best[0])
+    if best[0] > gain_tol * max(abs(solution.cost), 1.0):
+        return SwitchingCheck(False, best[1], scale, best[2], best[3], best[4], best[0])
+    return SwitchingCheck(True, worst[0], scale, worst[1], worst[2], worst[3], best[0])
