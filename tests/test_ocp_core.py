@@ -181,6 +181,9 @@ def test_refinement_worse_than_grid_is_not_a_success(problem, method):
                                            raise_on_failure=False)
     assert out.status is SolveStatus.NUMERICAL_ERROR
     assert "worse" in out.message
+    # the worse refined point is not handed back: the grid solution is, saying so
+    assert out.cost == grid.cost and out.tf == grid.tf and out.arcs == ()
+    assert "rejected" in out.message and out.method == grid.method
 
 
 def goddard() -> OptimalControlProblem:
@@ -209,6 +212,7 @@ def test_goddard_singular_arc_is_never_refined_to_bang_bang():
         out = refinement.refine(problem, grid, raise_on_failure=False)
         statuses[N] = out.status
         assert out.status in (SolveStatus.NOT_BANG_BANG, SolveStatus.NUMERICAL_ERROR), N
+        assert out.cost <= grid.cost, (N, out.cost, grid.cost)  # never worse than the grid
         if N <= 8:  # the indicated coast arc gains: a confirmed wrong sign
             assert "confirmed" in out.message, (N, out.message)
     # the coarse grids are the ones that used to be forced: there the switching function says it
@@ -323,3 +327,21 @@ def test_fuller_short_horizon_is_bang_bang_and_beats_the_grid():
 def test_fuller_is_never_a_bang_bang_success_on_any_grid(N):
     sol = fuller().solve(N=N, refine=True)
     assert sol.status is SolveStatus.NOT_BANG_BANG, (N, sol.message)
+
+
+@pytest.mark.parametrize("N", [3, 4])
+def test_rejected_refinement_of_a_singular_arc_hands_back_the_grid(N):
+    """x' = u, |u| <= 1, min int_0^2 x^2 from x(0) = 1: u = -1 to the origin at t = 1, then the
+    singular arc u = 0, J = 1/3. On 3 or 4 intervals the grid reads as one switch, whose
+    refinement converges to the worse bang-bang point J = 10/27: the grid is returned."""
+    ocp = Ocp("singular")
+    x, u = ocp.state("x", 1.0), ocp.control("u", -1.0, 1.0)
+    ocp.der(x, u)
+    ocp.fixed_time(2.0)
+    ocp.minimize(integral=x**2)
+    grid = ocp.solve(N=N)
+    out = ocp.solve(N=N, refine=True)
+    assert grid.success and out.status is SolveStatus.NUMERICAL_ERROR
+    assert out.objective == grid.objective < 10 / 27 - 1e-3
+    assert out.arcs == () and out.tf == grid.tf
+    assert "rejected" in out.message and "0.37037" in out.message

@@ -297,7 +297,8 @@ class SwitchingTimeRefinement:
         enriched structure when the detected one fails (any problem).
     worse_margin
         A refined cost above the grid cost by more than this fraction (of ``max(|cost|, 1)``) is
-        reported as a failure (status ``numerical_error``).
+        reported as a failure (status ``numerical_error``), and the grid solution is handed
+        back instead of the worse refined one.
     verify
         Check the refined structure by the sign of its switching function
         (:func:`~castopt.ocp.verify.check_switching_function`, costates from the NLP
@@ -583,10 +584,14 @@ class SwitchingTimeRefinement:
             inserted += 1
             if inserted > self.max_insertions or not polished.success or \
                     polished.cost >= refined.cost:
-                refined.status = SolveStatus.NOT_BANG_BANG
-                refined.message = confirmed + (f" ({inserted - 1} arc(s) inserted before)"
-                                               if inserted > 1 else "")
-                return refined
+                # the structure is not verified; hand back the best point found, not the
+                # one the confirmed needle improves on
+                best = polished if polished.success and polished.cost < found.cost else found
+                best.status = SolveStatus.NOT_BANG_BANG
+                best.message = confirmed + (f" ({inserted - 1} arc(s) inserted before)"
+                                            if inserted > 1 else "") + \
+                    "; the solution with that arc is returned"
+                return best
             refined = polished
 
     def _confirm_needle(self, problem: OptimalControlProblem, refined: Solution,
@@ -678,7 +683,12 @@ class SwitchingTimeRefinement:
         Solution
             With exact ``tf``, ``arcs``, node states at arc/segment boundaries and piecewise
             constant controls; status ``not_bang_bang`` (with the reason) if the structure is
-            not bang-bang.
+            not bang-bang. A converged refinement that is rejected (worse than the grid by more
+            than ``worse_margin``: ``numerical_error``; or failing the switching-function
+            check: ``not_bang_bang`` or ``numerical_error``) is never handed back when the grid
+            solution is better: the grid solution is, with that status and ``message`` saying
+            ``refinement rejected``. When the check gives up after confirmed insertions, the
+            best point it found (the one with the last inserted arc) is returned.
         """
         st = structure or detect_structure(problem, solution, level_tol=self.level_tol,
                                            max_transition=self.max_transition,
@@ -703,16 +713,35 @@ class SwitchingTimeRefinement:
         # by the grid's resolution. A clearly worse cost means the switching-time NLP converged
         # to another stationary point (e.g. from a misread structure): not a success.
         margin = self.worse_margin * max(abs(solution.cost), 1.0)
+        rejected = False  # a converged refinement that is not accepted as the answer
         if refined.success and solution.success and refined.cost > solution.cost + margin:
             refined.status = SolveStatus.NUMERICAL_ERROR
             refined.message = (f"refinement converged to a worse point: cost {refined.cost:.10g} "
                                f"> grid cost {solution.cost:.10g}")
+            rejected = True
         if self.verify and refined.success:
             refined = self._verify(problem, refined, fix_statics)
+            rejected = not refined.success
+        if rejected and solution.success and solution.cost < refined.cost:
+            refined = _grid_instead(solution, refined)
         if raise_on_failure and not refined.success:
             raise SolveError(f"{problem.name}: switching-time refinement failed "
                              f"({refined.return_status})", refined.status, refined)
         return refined
+
+
+def _grid_instead(grid: Solution, rejected: Solution) -> Solution:
+    """The grid solution, with the status of a rejected refinement that is worse than it.
+
+    A refinement that converged but is not accepted (worse than the grid, or its structure
+    fails the switching-function check) is not handed back when the grid solution it started
+    from has a lower cost: the grid solution is, with the refinement's status and why in
+    ``message`` (its ``method`` and ``arcs`` stay the grid's: no arcs).
+    """
+    return Solution(**{**grid.__dict__, "status": rejected.status, "warm": dict(grid.warm),
+                       "message": f"refinement rejected: {rejected.message}; the grid solution "
+                                  f"(cost {grid.cost:.10g}) is better than the refined one "
+                                  f"(cost {rejected.cost:.10g}) and is returned"})
 
 
 def refine_switching(problem: OptimalControlProblem, solution: Solution,
