@@ -209,3 +209,25 @@ def test_foreign_symbols_are_named_at_build_time(bad):
         o.minimize(integral=u**2)
     with pytest.raises(ParameterError, match="may not"):
         o.problem()
+
+
+def test_minimum_time_without_a_target_is_not_a_success():
+    # nothing forces tf above the builder's default lower bound 1e-6
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    u = ocp.control("u", -1.0, 1.0)
+    ocp.der(x, u)
+    ocp.minimize_time()
+    sol = ocp.solve(N=10)
+    assert sol.status is SolveStatus.INVALID_PROBLEM and not sol.success
+    assert sol.tf < 2e-6 and "tf_min = 1e-06" in sol.message
+    # a tf bound that coincides with the optimum without binding it is no bound at all
+    ocp2 = Ocp()
+    y = ocp2.state("y", 0.0)
+    w = ocp2.control("w")
+    ocp2.der(y, w)
+    ocp2.free_time(guess=3.0, lower=2.0, upper=5.0)
+    ocp2.minimize(final=(ocp2.tf - 2.0) ** 2, integral=w**2)
+    sol2 = ocp2.solve(N=10)
+    assert sol2.success and sol2.message == ""
+    assert sol2.tf == pytest.approx(2.0, abs=1e-3)

@@ -345,3 +345,41 @@ def test_rejected_refinement_of_a_singular_arc_hands_back_the_grid(N):
     assert out.objective == grid.objective < 10 / 27 - 1e-3
     assert out.arcs == () and out.tf == grid.tf
     assert "rejected" in out.message and "0.37037" in out.message
+
+
+def _free_motion(**kwargs) -> OptimalControlProblem:
+    """x' = u, |u| <= 1, x(0) = 0, tf in [0.01, 20]: nothing forces tf above tf_min."""
+    base = dict(name="free_motion", states=("x",), controls=("u",),
+                phases=(Phase(lambda x, u: u),), x_bounds=([-np.inf], [np.inf]),
+                u_bounds=([-1.0], [1.0]), tf_bounds=(0.01, 20.0), initial_state=[0.0],
+                minimize_time=True)
+    return OptimalControlProblem(**{**base, **kwargs})
+
+
+@pytest.mark.parametrize("phases", [1, 2])
+def test_minimum_time_stopped_only_by_tf_min_is_not_a_success(phases):
+    pr = _free_motion(phases=(Phase(lambda x, u: u),) * phases)
+    sol = MultipleShooting(N=6).solve(pr, raise_on_failure=False)
+    assert sol.tf == pytest.approx(0.01, rel=1e-6)  # the solution is the bound's
+    assert sol.status is SolveStatus.INVALID_PROBLEM and not sol.success
+    assert "tf_min = 0.01" in sol.message and "active" in sol.message
+    with pytest.raises(SolveError, match="tf_min"):
+        MultipleShooting(N=6).solve(pr)
+    # with a target the bound is inactive: an ordinary success, no message
+    reach = MultipleShooting(N=6).solve(_free_motion(terminal_constraint=lambda xf: xf - 1))
+    assert reach.success and reach.tf == pytest.approx(1.0, rel=1e-6) and reach.message == ""
+
+
+def test_an_active_horizon_tf_max_is_a_success_that_says_so():
+    # max x(tf) with x' = u, 0 <= u <= 1, tf <= 3: the horizon decides, u = 1, x(tf) = 3
+    pr = OptimalControlProblem(
+        name="horizon", states=("x",), controls=("u",), phases=(Phase(lambda x, u: u),),
+        x_bounds=([-np.inf], [np.inf]), u_bounds=([0.0], [1.0]), tf_bounds=(0.1, 3.0),
+        initial_state=[0.0], terminal_cost=lambda xf: -xf[0])
+    sol = MultipleShooting(N=6).solve(pr)
+    assert sol.success and sol.tf == pytest.approx(3.0, rel=1e-6)
+    assert "tf_max = 3" in sol.message and "active" in sol.message
+    # a fixed time is never reported as a bound
+    fixed = MultipleShooting(N=6).solve(OptimalControlProblem(
+        **{**{k: getattr(pr, k) for k in pr.__dataclass_fields__}, "tf_bounds": (3.0, 3.0)}))
+    assert fixed.success and fixed.message == ""

@@ -26,6 +26,7 @@ from castopt.ocp.integrators import INTEGRATORS, as_sx_function, step_function
 from castopt.ocp.nlp import BuiltNLP, IpoptOptions, RawResult
 from castopt.ocp.problem import OptimalControlProblem
 from castopt.ocp.solution import Solution
+from castopt.ocp.status import SolveStatus
 
 
 @dataclass(frozen=True)
@@ -206,7 +207,9 @@ class ShootingNLP:
         K = lay.n_phases
         xf = X[:, -1]
         tf = ca.sum1(T)
+        tf_row = None  # where the tf bounds sit in g (one phase: they are bounds of T[0])
         if K > 1:
+            tf_row = sum(int(e.numel()) for e in g)
             ineq(tf, *pr.tf_bounds)
         if pr.terminal_constraint is not None:
             eq(as_sx_function(pr.terminal_constraint)(xf, S, p))
@@ -226,8 +229,10 @@ class ShootingNLP:
         ubw = lay.join(ubT, np.tile(pr.x_bounds[1], lay.n_nodes),
                        np.tile(pr.u_bounds[1], lay.n_intervals), [s.upper for s in pr.statics])
         nlp = {"x": w, "p": p, "f": J, "g": ca.vertcat(*g)}
-        return BuiltNLP(nlp, lbw, ubw, np.concatenate(lbg), np.concatenate(ubg),
-                        self.method.ipopt)
+        built = BuiltNLP(nlp, lbw, ubw, np.concatenate(lbg), np.concatenate(ubg),
+                         self.method.ipopt)
+        built.meta["tf_row"] = tf_row
+        return built
 
     # ------------------------------------------------------------------ guesses
     def initial_guess(self, p: np.ndarray, guess: Any) -> np.ndarray:
@@ -349,17 +354,17 @@ class ShootingNLP:
         raw = self.built.run(w0, p, lbw=lbw, ubw=ubw, lam_x0=lam_x0, lam_g0=lam_g0)
         sol = self.to_solution(raw, parameters)
         if raise_on_failure and not sol.success:
-            raise SolveError(f"{pr.name}: multiple shooting did not converge "
-                             f"({raw.return_status})", sol.status, sol)
+            why = sol.message or f"multiple shooting did not converge ({raw.return_status})"
+            raise SolveError(f"{pr.name}: {why}", sol.status, sol)
         return sol
 
     def to_solution(self, raw: RawResult, parameters: dict[str, Any]) -> Solution:
-        """Shape a raw NLP result into a :class:`Solution`."""
+        """Shape a raw NLP result into a :class:`Solution` (see :meth:`_tf_on_a_bound`)."""
         pr, lay = self.problem, self.layout
         T, X, U, S = lay.split(raw.w)
         h = np.repeat(T / np.array(lay.N), lay.N)
         t = np.concatenate([[0.0], np.cumsum(h)])
-        return Solution(
+        sol = Solution(
             problem=pr.name,
             status=raw.status,
             return_status=raw.return_status,
@@ -380,3 +385,37 @@ class ShootingNLP:
             method=self.method.describe(),
             warm={"w": raw.w, "lam_x": raw.lam_x, "lam_g": raw.lam_g},
         )
+        self._tf_on_a_bound(sol, raw)
+        return sol
+
+    def _tf_on_a_bound(self, sol: Solution, raw: RawResult) -> None:
+        """Report a free final time that ends on one of its bounds with the bound active.
+
+        Active means the multiplier of the bound is nonzero: relaxing the bound would lower
+        the cost, so the bound, not the problem, decides the answer. ``tf_min`` is compulsory
+        (finite, > 0) and so usually a technicality: when it is active, nothing in the problem
+        forces ``tf`` above it (e.g. a minimum-time problem without a target) and the result
+        is not a success (status ``invalid_problem``). ``tf_max`` may be infinite, so a finite
+        one is a deliberate horizon: when it is active the status is kept and ``message``
+        says so. Fixed times (``tf_min == tf_max``) and unconverged solves are left alone.
+        """
+        pr = self.problem
+        lo, hi = pr.tf_bounds
+        if lo == hi or sol.status not in (SolveStatus.SUCCESS, SolveStatus.ACCEPTABLE) or \
+                not math.isfinite(sol.tf):
+            return
+        row = self.built.meta.get("tf_row")
+        lam = float(raw.lam_x[0] if row is None else raw.lam_g[row])
+        eps = 1e-9 * max(abs(sol.cost), 1.0)  # multipliers below this are zero
+        if sol.tf - lo <= 1e-6 * max(lo, 1.0) and lam < -eps:
+            sol.status = SolveStatus.INVALID_PROBLEM
+            sol.message = (f"tf = {sol.tf:.10g} is on its lower bound tf_min = {lo:g}, which is "
+                           f"active (multiplier {lam:.3g}): the cost falls with a shorter time "
+                           f"and nothing in the problem forces tf above tf_min, so the problem "
+                           f"as posed has no optimum of its own. Constrain what should bound "
+                           f"tf (e.g. a terminal condition), or fix the time if tf = {lo:g} is "
+                           f"meant")
+        elif math.isfinite(hi) and hi - sol.tf <= 1e-6 * max(hi, 1.0) and lam > eps:
+            sol.message = (f"tf = {sol.tf:.10g} is on its upper bound tf_max = {hi:g}, which is "
+                           f"active (multiplier {lam:.3g}): a longer horizon would lower the "
+                           f"cost; the solution is the optimum with tf <= tf_max")
