@@ -231,3 +231,65 @@ def test_minimum_time_without_a_target_is_not_a_success():
     sol2 = ocp2.solve(N=10)
     assert sol2.success and sol2.message == ""
     assert sol2.tf == pytest.approx(2.0, abs=1e-3)
+
+
+NAN, INF = float("nan"), math.inf
+BAD_CALLS = {  # the call, and the field its ParameterError must name
+    "state lower nan": (lambda o, x, u: o.state("y", 0.0, lower=NAN), "state('y').lower"),
+    "state upper nan": (lambda o, x, u: o.state("y", 0.0, upper=NAN), "state('y').upper"),
+    "state lower inf": (lambda o, x, u: o.state("y", 0.0, lower=INF), "state('y').lower"),
+    "state lower > upper": (lambda o, x, u: o.state("y", 0.0, lower=2, upper=1),
+                            "state('y').lower"),
+    "state guess nan": (lambda o, x, u: o.state("y", 0.0, guess=NAN), "state('y').guess"),
+    "state guess inf": (lambda o, x, u: o.state("y", 0.0, guess=INF), "state('y').guess"),
+    "state guess out of bounds": (lambda o, x, u: o.state("y", 0.0, upper=1, guess=2),
+                                  "state('y').guess"),
+    "state start nan": (lambda o, x, u: o.state("y", NAN), "state('y').start"),
+    "state start inf": (lambda o, x, u: o.state("y", -INF), "state('y').start"),
+    "control lower nan": (lambda o, x, u: o.control("w", NAN, 1.0), "control('w').lower"),
+    "control upper -inf": (lambda o, x, u: o.control("w", -1.0, -INF), "control('w').upper"),
+    "control guess nan": (lambda o, x, u: o.control("w", -1, 1, guess=NAN),
+                          "control('w').guess"),
+    "control guess inf": (lambda o, x, u: o.control("w", guess=INF), "control('w').guess"),
+    "control guess out of bounds": (lambda o, x, u: o.control("w", -1, 1, guess=5),
+                                    "control('w').guess"),
+    "variable upper nan": (lambda o, x, u: o.variable("k", 0.0, NAN), "variable('k').upper"),
+    "variable guess inf": (lambda o, x, u: o.variable("k", 0.0, 1.0, INF),
+                           "variable('k').guess"),
+    "free_time guess nan": (lambda o, x, u: o.free_time(NAN), "free_time(guess)"),
+    "free_time guess inf": (lambda o, x, u: o.free_time(INF), "free_time(guess)"),
+    "free_time lower nan": (lambda o, x, u: o.free_time(1.0, NAN), "free_time(lower)"),
+    "free_time lower inf": (lambda o, x, u: o.free_time(1.0, INF), "free_time(lower)"),
+    "free_time upper nan": (lambda o, x, u: o.free_time(1.0, 0.1, NAN), "free_time(upper)"),
+    "path <= nan": (lambda o, x, u: o.path(x <= NAN), "path"),
+    "path <= inf": (lambda o, x, u: o.path(x <= INF), "path"),
+    "path nan inside": (lambda o, x, u: o.path(2 * x <= NAN * u), "path"),
+    "at_end == nan": (lambda o, x, u: o.at_end(x == NAN), "at_end"),
+    "at_end >= inf": (lambda o, x, u: o.at_end(x >= INF), "at_end"),
+    "der nan": (lambda o, x, u: o.der(x, NAN * u), "der"),
+    "minimize inf": (lambda o, x, u: o.minimize(integral=INF * u**2), "minimize(integral=...)"),
+    "maximize nan": (lambda o, x, u: o.maximize(final=NAN * x), "maximize(final=...)"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_CALLS))
+def test_nan_and_inf_are_refused_by_the_call_that_gives_them(case):
+    call, field = BAD_CALLS[case]
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    u = ocp.control("u", -1.0, 1.0)
+    with pytest.raises(ParameterError) as info:
+        call(ocp, x, u)
+    assert info.value.field == field
+    assert "expected" in str(info.value)
+
+
+def test_a_guess_function_returning_nan_is_named_before_the_solver_runs():
+    ocp = Ocp()
+    x = ocp.state("x", 0.0, guess=lambda tau: float("nan") if tau > 0.5 else tau)
+    u = ocp.control("u", -1.0, 1.0)
+    ocp.der(x, u)
+    ocp.fixed_time(1.0)
+    ocp.minimize(integral=(x - 1) ** 2)
+    with pytest.raises(ParameterError, match=r"state\('x'\).guess.*tau"):
+        ocp.solve(N=4)

@@ -73,6 +73,61 @@ def _relations(name: str, rels: Sequence[Any]) -> tuple[list[ca.SX], list[ca.SX]
     return eqs, ineqs
 
 
+def _number(field: str, value: Any) -> float:
+    """``value`` as a float (a ParameterError naming ``field`` if it is not a number)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(field, f"expected a number, got {value!r}") from None
+
+
+def _bounds(where: str, lower: Any, upper: Any) -> tuple[float, float]:
+    """Checked ``(lower, upper)`` of a declaration: not NaN, ``-inf <= lower <= upper <= inf``,
+    ``lower < inf`` and ``upper > -inf`` (infinite: unbounded on that side)."""
+    lo, hi = _number(f"{where}.lower", lower), _number(f"{where}.upper", upper)
+    for name, v in (("lower", lo), ("upper", hi)):
+        if math.isnan(v):
+            raise ParameterError(f"{where}.{name}", "got nan; expected a number (+-inf: no "
+                                                    "bound on that side)")
+    if lo == math.inf:
+        raise ParameterError(f"{where}.lower", "got inf; expected a number < inf (-inf: no "
+                                               "lower bound)")
+    if hi == -math.inf:
+        raise ParameterError(f"{where}.upper", "got -inf; expected a number > -inf (inf: no "
+                                               "upper bound)")
+    if lo > hi:
+        raise ParameterError(f"{where}.lower", f"lower = {lo:g} is above upper = {hi:g}; "
+                                               f"expected lower <= upper")
+    return lo, hi
+
+
+def _value_in(field: str, value: Any, lo: float, hi: float) -> float:
+    """A finite number within ``[lo, hi]`` (a ParameterError naming ``field`` otherwise)."""
+    v = _number(field, value)
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise ParameterError(field, f"got {v:g}; expected a finite number in "
+                                    f"[{lo:g}, {hi:g}]")
+    return v
+
+
+def _finite_constants(call: str, expr: Any) -> None:
+    """Refuse an expression holding a NaN or infinite constant (it would reach the solver as
+    a NaN constraint or cost and fail there as a numerical error)."""
+    try:
+        e = ca.SX(expr)
+        f = ca.Function("scan", ca.symvar(e), [e])
+    except (NotImplementedError, TypeError, RuntimeError):
+        raise ParameterError(call, f"{expr!r} is not an expression of this problem's symbols "
+                                   "(an SX expression or a number)") from None
+    for k in range(f.n_instructions()):
+        if f.instruction_id(k) == ca.OP_CONST and not math.isfinite(f.instruction_constant(k)):
+            v = f.instruction_constant(k)
+            hint = " (a constraint against +-inf is vacuous or infeasible: leave it out)" \
+                if call in ("path", "at_end") and not math.isnan(v) else ""
+            raise ParameterError(call, f"{e} holds the constant {v}; expected finite "
+                                       f"constants{hint}")
+
+
 @dataclass
 class OcpSolution:
     """A builder solve: the core :class:`~castopt.ocp.solution.Solution` and the objective.
@@ -152,25 +207,44 @@ class Ocp:
     def state(self, name: str, start: Any = None, *, lower: float = -math.inf,
               upper: float = math.inf, guess: Any = None) -> ca.SX:
         """A state; ``start`` is ``x(0)`` (None: free initial state within the bounds)."""
+        where = f"state('{name}')"
+        lo, hi = _bounds(where, lower, upper)
+        if guess is not None and not callable(guess):
+            guess = _value_in(f"{where}.guess", guess, lo, hi)
+        if start is not None and not isinstance(start, ca.SX | ca.MX):
+            start = _number(f"{where}.start", start)
+            if not math.isfinite(start):
+                raise ParameterError(f"{where}.start", f"got {start}; expected a finite x(0) "
+                                                       f"(None: a free initial state)")
+        elif isinstance(start, ca.SX):
+            _finite_constants(f"{where}.start", start)
         self._new(name)
         sym = ca.SX.sym(name)
-        self._states.append((name, sym, start, float(lower), float(upper), guess))
+        self._states.append((name, sym, start, lo, hi, guess))
         return sym
 
     def control(self, name: str, lower: float = -math.inf, upper: float = math.inf, *,
                 guess: float | None = None) -> ca.SX:
         """A piecewise-constant control with bounds (``±inf``: unbounded)."""
+        where = f"control('{name}')"
+        lo, hi = _bounds(where, lower, upper)
+        if guess is not None:
+            guess = _value_in(f"{where}.guess", guess, lo, hi)
         self._new(name)
         sym = ca.SX.sym(name)
-        self._controls.append((name, sym, float(lower), float(upper), guess))
+        self._controls.append((name, sym, lo, hi, guess))
         return sym
 
     def variable(self, name: str, lower: float = -math.inf, upper: float = math.inf,
                  guess: float | None = None) -> ca.SX:
         """A time-invariant decision variable."""
+        where = f"variable('{name}')"
+        lo, hi = _bounds(where, lower, upper)
+        if guess is not None:
+            guess = _value_in(f"{where}.guess", guess, lo, hi)
         self._new(name)
         sym = ca.SX.sym(name)
-        self._vars.append((name, sym, float(lower), float(upper), guess))
+        self._vars.append((name, sym, lo, hi, guess))
         return sym
 
     def parameter(self, name: str, size: int = 1) -> ca.SX:
@@ -199,23 +273,41 @@ class Ocp:
         if names[0] in self._der:
             raise ParameterError("der", f"state {names[0]} already has an equation "
                                  f"({names[0]}' = {self._der[names[0]]}); one der() per state")
+        _finite_constants("der", expr)
         self._der[names[0]] = ca.SX(expr)
         self._built = None
 
     def path(self, *relations: Any) -> None:
         """Constraints at every node, e.g. ``ocp.path(x <= 1 / 9)``."""
+        for rel in relations:
+            _finite_constants("path", rel)
         self._path += list(relations)
         self._built = None
 
     def at_end(self, *relations: Any) -> None:
         """Constraints at ``tf``, e.g. ``ocp.at_end(x == 0, v >= 1)``."""
+        for rel in relations:
+            _finite_constants("at_end", rel)
         self._end += list(relations)
         self._built = None
 
     def free_time(self, guess: float = 1.0, lower: float = 1e-6,
                   upper: float = math.inf) -> None:
-        """Free final time in ``[lower, upper]`` (the default, with guess 1)."""
-        self._tf_bounds, self._tf_guess = (float(lower), float(upper)), float(guess)
+        """Free final time in ``[lower, upper]`` (the default, with guess 1).
+
+        ``0 < lower <= upper <= inf`` (``lower`` finite) and ``guess`` finite in
+        ``[lower, upper]``; otherwise a ParameterError naming the argument.
+        """
+        lo = _number("free_time(lower)", lower)
+        hi = _number("free_time(upper)", upper)
+        if not (math.isfinite(lo) and lo > 0):
+            raise ParameterError("free_time(lower)", f"got {lo:g}; expected a finite number "
+                                                     f"> 0")
+        if math.isnan(hi) or hi < lo:
+            raise ParameterError("free_time(upper)", f"got {hi:g}; expected a number >= "
+                                                     f"lower = {lo:g} (inf: no upper bound)")
+        g = _value_in("free_time(guess)", guess, lo, hi)
+        self._tf_bounds, self._tf_guess = (lo, hi), g
         self._built = None
 
     def fixed_time(self, T: float) -> None:
@@ -229,12 +321,16 @@ class Ocp:
 
     def minimize(self, final: Any = 0, integral: Any = 0) -> None:
         """Objective ``final(x(tf), tf) + int_0^tf integral dt``."""
+        _finite_constants("minimize(final=...)", final)
+        _finite_constants("minimize(integral=...)", integral)
         self._final, self._integral, self._sign = final, integral, 1.0
         self._min_time, self._has_objective = False, True
         self._built = None
 
     def maximize(self, final: Any = 0, integral: Any = 0) -> None:
         """Maximise ``final + int integral dt`` (solved as the minimum of its negative)."""
+        _finite_constants("maximize(final=...)", final)
+        _finite_constants("maximize(integral=...)", integral)
         self.minimize(-ca.SX(final), -ca.SX(integral))
         self._sign = -1.0
 
@@ -357,9 +453,13 @@ class Ocp:
 
         def x_of(tau: float) -> np.ndarray:
             out = []
-            for _, _, start, lo, hi, g in states:
+            for name, _, start, lo, hi, g in states:
                 if callable(g):
-                    out.append(float(g(tau)))
+                    v = _number(f"state('{name}').guess", g(tau))
+                    if not math.isfinite(v):
+                        raise ParameterError(f"state('{name}').guess", f"returns {v} at "
+                                             f"tau = {tau:g}; expected finite values")
+                    out.append(v)
                 elif g is not None:
                     out.append(float(g))
                 elif start is not None and not isinstance(start, ca.SX):
