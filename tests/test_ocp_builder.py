@@ -293,3 +293,16 @@ def test_a_guess_function_returning_nan_is_named_before_the_solver_runs():
     ocp.minimize(integral=(x - 1) ** 2)
     with pytest.raises(ParameterError, match=r"state\('x'\).guess.*tau"):
         ocp.solve(N=4)
+
+
+@pytest.mark.parametrize("N", [2.5, 10.0, 0, -3, True, "10", None, [10]])
+def test_the_number_of_intervals_must_be_a_positive_integer(N):
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    ocp.der(x, 1.0)
+    ocp.fixed_time(1.0)
+    ocp.minimize(final=x)
+    with pytest.raises(ParameterError) as info:
+        ocp.solve(N=N)
+    assert info.value.field == "N" and "integer >= 1" in str(info.value)
+    assert ocp.solve(N=3).success  # and a valid N still solves

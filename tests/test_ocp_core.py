@@ -383,3 +383,11 @@ def test_an_active_horizon_tf_max_is_a_success_that_says_so():
     fixed = MultipleShooting(N=6).solve(OptimalControlProblem(
         **{**{k: getattr(pr, k) for k in pr.__dataclass_fields__}, "tf_bounds": (3.0, 3.0)}))
     assert fixed.success and fixed.message == ""
+
+
+@pytest.mark.parametrize("N", [2.5, 10.0, True, None, [3, 2.5], []])
+def test_multiple_shooting_names_a_bad_number_of_intervals(N):
+    with pytest.raises(ParameterError) as info:
+        MultipleShooting(N=N)
+    assert info.value.field == "N"
+    assert MultipleShooting(N=[3, 4]).N == [3, 4]  # one per phase stays accepted

@@ -487,9 +487,9 @@ class Ocp:
         Parameters
         ----------
         N, integrator, substeps, ipopt
-            The transcription (see :class:`~castopt.ocp.multiple_shooting.MultipleShooting`);
-            ``ipopt`` defaults to :meth:`IpoptOptions.unscaled_mumps` (chosen by measurement,
-            docs/ocp.md).
+            The transcription (see :class:`~castopt.ocp.multiple_shooting.MultipleShooting`;
+            ``N`` and ``substeps`` integers >= 1); ``ipopt`` defaults to
+            :meth:`IpoptOptions.unscaled_mumps` (chosen by measurement, docs/ocp.md).
         parameters
             Values of the declared parameters.
         refine
@@ -502,6 +502,9 @@ class Ocp:
         raise_on_failure
             Raise :class:`~castopt.errors.SolveError` unless the status is success.
         """
+        if isinstance(N, bool) or not isinstance(N, int | np.integer) or N < 1:
+            raise ParameterError("N", f"expected an integer >= 1 (the number of shooting "
+                                      f"intervals), got {N!r}")
         pr = self.problem()
         key = (id(pr), N, integrator, substeps, ipopt, path_at_substeps)
         if key not in self._methods:

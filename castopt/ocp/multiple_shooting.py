@@ -76,6 +76,23 @@ class Layout:
         return np.repeat(np.arange(self.n_phases), self.N)
 
 
+def _is_count(n: Any) -> bool:
+    """True for an integer >= 1 (a Python or NumPy integer, not a bool)."""
+    return isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 1
+
+
+def check_intervals(N: Any) -> None:
+    """Refuse an ``N`` that is not an integer >= 1 or a non-empty sequence of them (one per
+    phase), with a :class:`~castopt.errors.ParameterError` naming ``N``."""
+    if _is_count(N):
+        return
+    if isinstance(N, Sequence | np.ndarray) and not isinstance(N, str) and len(N) > 0 and \
+            all(_is_count(n) for n in N):
+        return
+    raise ParameterError("N", f"expected an integer >= 1 (intervals; or a sequence of them, "
+                              f"one per phase), got {N!r}")
+
+
 @dataclass
 class MultipleShooting:
     """Direct multiple-shooting transcription.
@@ -107,11 +124,11 @@ class MultipleShooting:
     def __post_init__(self) -> None:
         if self.integrator not in INTEGRATORS:
             raise ParameterError("integrator", f"got {self.integrator!r}, expected {INTEGRATORS}")
-        Ns = [self.N] if isinstance(self.N, int | np.integer) else list(self.N)
-        if not Ns or any(int(n) != n or n < 1 for n in Ns):
-            raise ParameterError("N", f"expected integers >= 1, got {self.N!r}")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ParameterError("substeps", f"expected an integer >= 1, got {self.substeps!r}")
+        check_intervals(self.N)
+        sub = self.substeps
+        if isinstance(sub, bool) or not isinstance(sub, int | float | np.integer | np.floating) \
+                or not math.isfinite(sub) or int(sub) != sub or sub < 1:
+            raise ParameterError("substeps", f"expected an integer >= 1, got {sub!r}")
 
     def describe(self) -> str:
         """Short label, e.g. ``multiple_shooting(N=40, rk4, M=2)``."""
