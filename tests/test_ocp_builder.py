@@ -306,3 +306,12 @@ def test_the_number_of_intervals_must_be_a_positive_integer(N):
         ocp.solve(N=N)
     assert info.value.field == "N" and "integer >= 1" in str(info.value)
     assert ocp.solve(N=3).success  # and a valid N still solves
+
+
+@pytest.mark.parametrize("T", [0, -1.0, float("nan"), math.inf, "1"])
+def test_fixed_time_names_its_own_argument(T):
+    ocp = Ocp()
+    with pytest.raises(ParameterError) as info:
+        ocp.fixed_time(T)
+    assert info.value.field == "fixed_time(T)"
+    assert "tf_min" not in str(info.value) and "lower" not in str(info.value)

@@ -75,6 +75,8 @@ def _relations(name: str, rels: Sequence[Any]) -> tuple[list[ca.SX], list[ca.SX]
 
 def _number(field: str, value: Any) -> float:
     """``value`` as a float (a ParameterError naming ``field`` if it is not a number)."""
+    if isinstance(value, str | bool):
+        raise ParameterError(field, f"expected a number, got {value!r}")
     try:
         return float(value)
     except (TypeError, ValueError):
@@ -311,8 +313,13 @@ class Ocp:
         self._built = None
 
     def fixed_time(self, T: float) -> None:
-        """Fixed final time ``tf = T``."""
-        self.free_time(T, T, T)
+        """Fixed final time ``tf = T`` (finite, > 0; otherwise a ParameterError naming
+        ``fixed_time(T)``)."""
+        value = _number("fixed_time(T)", T)
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError("fixed_time(T)", f"got {value:g}; expected a finite final "
+                                                  f"time > 0")
+        self.free_time(value, value, value)
 
     def minimize_time(self) -> None:
         """Objective ``tf``."""
