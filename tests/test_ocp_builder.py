@@ -315,3 +315,19 @@ def test_fixed_time_names_its_own_argument(T):
         ocp.fixed_time(T)
     assert info.value.field == "fixed_time(T)"
     assert "tf_min" not in str(info.value) and "lower" not in str(info.value)
+
+
+@pytest.mark.parametrize(("start", "bounds"), [(2.0, {"upper": 1.0}), (-0.5, {"lower": 0.0}),
+                                               (0.9, {"lower": 0.0, "upper": 0.5})])
+def test_a_constant_start_outside_the_state_bounds_is_refused(start, bounds):
+    import casadi as ca
+
+    for value in (start, ca.SX(start)):
+        ocp = Ocp()
+        with pytest.raises(ParameterError) as info:
+            ocp.state("h", value, **bounds)
+        assert info.value.field == "state('h').start"
+        lo, hi = bounds.get("lower", -math.inf), bounds.get("upper", math.inf)
+        assert f"[{lo:g}, {hi:g}]" in str(info.value)
+    assert Ocp().state("h", bounds.get("lower", 0.0), **bounds) is not None  # on a bound: fine
+

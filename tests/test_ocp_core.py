@@ -391,3 +391,15 @@ def test_multiple_shooting_names_a_bad_number_of_intervals(N):
         MultipleShooting(N=N)
     assert info.value.field == "N"
     assert MultipleShooting(N=[3, 4]).N == [3, 4]  # one per phase stays accepted
+
+
+def test_a_constant_initial_state_outside_x_bounds_is_refused():
+    base = dict(name="box", states=("a", "b"), controls=("u",),
+                phases=(Phase(lambda x, u: ca.vertcat(u, u)),), x_bounds=([0, 0], [1, 1]),
+                u_bounds=([-1], [1]), tf_bounds=(1, 1), running_cost=lambda x, u: u**2)
+    with pytest.raises(ParameterError, match=r"state 'b' is 3, outside its bounds \[0, 1\]"):
+        OptimalControlProblem(**base, initial_state=[0.5, 3.0])
+    # a start that depends on a parameter cannot be checked here, a constant within is fine
+    assert OptimalControlProblem(**base, initial_state=[0.5, 1.0]).nx == 2
+    OptimalControlProblem(**base, parameters={"b0": 1},
+                          initial_state=lambda s, p: ca.vertcat(0.5, p[0]))

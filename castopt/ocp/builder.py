@@ -213,11 +213,17 @@ class Ocp:
         lo, hi = _bounds(where, lower, upper)
         if guess is not None and not callable(guess):
             guess = _value_in(f"{where}.guess", guess, lo, hi)
+        if isinstance(start, ca.SX) and start.is_constant() and start.numel() == 1:
+            start = float(start)
         if start is not None and not isinstance(start, ca.SX | ca.MX):
             start = _number(f"{where}.start", start)
             if not math.isfinite(start):
                 raise ParameterError(f"{where}.start", f"got {start}; expected a finite x(0) "
                                                        f"(None: a free initial state)")
+            if not lo <= start <= hi:
+                raise ParameterError(f"{where}.start", f"x(0) = {start:g} is outside the "
+                                     f"state's bounds [lower, upper] = [{lo:g}, {hi:g}]; "
+                                     f"expected a start within them")
         elif isinstance(start, ca.SX):
             _finite_constants(f"{where}.start", start)
         self._new(name)

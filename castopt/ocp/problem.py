@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from castopt.errors import ParameterError
+from castopt.ocp.integrators import as_sx_function
 from castopt.ocp.signatures import constant_or_function, normalise
 
 XUSP = ("x", "u", "s", "p")
@@ -169,6 +170,7 @@ class OptimalControlProblem:
             raise ParameterError("tf_guess", f"must lie in [{tf_min}, {tf_max}], "
                                              f"got {self.tf_guess}")
         self._check_functions()
+        self._check_constant_start()
         if not self.phases:
             raise ParameterError("phases", "at least one phase is needed")
         if not self.minimize_time and self.terminal_cost is None and self.running_cost is None \
@@ -213,6 +215,22 @@ class OptimalControlProblem:
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, check(value))
+
+    def _check_constant_start(self) -> None:
+        """Every component of ``x(0)`` that is a constant lies within its state bounds."""
+        try:
+            f = as_sx_function(self.initial_state)
+            x0 = f(ca.SX.sym("s", self.ns), ca.SX.sym("p", self.np_))
+        except (RuntimeError, NotImplementedError):  # not expressible in SX: checked by IPOPT
+            return
+        lo, hi = self.x_bounds
+        for k, name in enumerate(self.states):
+            if x0[k].is_constant():
+                v = float(x0[k])
+                if not lo[k] <= v <= hi[k]:
+                    raise ParameterError("initial_state", f"x(0) of state {name!r} is {v:g}, "
+                                         f"outside its bounds [{lo[k]:g}, {hi[k]:g}] "
+                                         f"(x_bounds); expected a start within them")
 
     def phase_running_cost(self, k: int) -> ca.Function | None:
         """The running cost integrated on phase ``k``: the problem's plus the phase's own."""
