@@ -331,3 +331,17 @@ def test_a_constant_start_outside_the_state_bounds_is_refused(start, bounds):
         assert f"[{lo:g}, {hi:g}]" in str(info.value)
     assert Ocp().state("h", bounds.get("lower", 0.0), **bounds) is not None  # on a bound: fine
 
+
+def test_value_outside_the_time_range_is_refused_not_clamped():
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    ocp.der(x, 1.0)  # x = t
+    ocp.fixed_time(2.0)
+    ocp.minimize(final=x)
+    sol = ocp.solve(N=4)
+    assert sol.value(x, t=1.5) == pytest.approx(1.5)
+    assert sol.value(x, t=0.0) == 0.0 and sol.value(x, t=sol.t[-1]) == pytest.approx(2.0)
+    for t in (-0.1, 2.5, float("nan")):
+        with pytest.raises(ParameterError) as info:
+            sol.value(x, t=t)
+        assert info.value.field == "t" and "[0, tf] = [0, 2]" in str(info.value)

@@ -168,7 +168,8 @@ class OcpSolution:
         return getattr(self.solution, name)
 
     def value(self, expr: Any, t: float | None = None) -> float:
-        """An expression of states, variables, parameters and ``tf`` at time ``t`` (default tf)."""
+        """An expression of states, variables, parameters and ``tf`` at time ``t`` (default tf;
+        ``t`` in ``[0, tf]``, else a ParameterError naming ``t``)."""
         return self._ocp.evaluate(expr, self.solution, t)
 
 
@@ -535,8 +536,17 @@ class Ocp:
 
     def evaluate(self, expr: Any, sol: Solution, t: float | None = None) -> float:
         """An expression of states, controls, variables, parameters, ``t`` and ``tf`` on a
-        solution at time ``t`` (default ``tf``; states interpolated linearly between nodes)."""
-        tt = sol.tf if t is None else float(t)
+        solution at time ``t`` (default ``tf``; states interpolated linearly between nodes).
+
+        ``t`` must lie in ``[0, tf]`` (within ``1e-12 max(tf, 1)`` of it, for rounding); a time
+        outside is a ParameterError naming ``t`` and the range, not a value at the nearest end.
+        """
+        tt = sol.tf if t is None else _number("t", t)
+        slack = 1e-12 * max(sol.tf, 1.0)
+        if not -slack <= tt <= sol.tf + slack:
+            raise ParameterError("t", f"t = {tt:g} is outside the solution's time range "
+                                      f"[0, tf] = [0, {sol.tf:.10g}]")
+        tt = min(max(tt, 0.0), sol.tf)
         xs = sol.state(tt)
         syms, vals = [], []
         for k, (_, s, *_) in enumerate(self._states):
