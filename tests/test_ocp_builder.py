@@ -209,3 +209,139 @@ def test_foreign_symbols_are_named_at_build_time(bad):
         o.minimize(integral=u**2)
     with pytest.raises(ParameterError, match="may not"):
         o.problem()
+
+
+def test_minimum_time_without_a_target_is_not_a_success():
+    # nothing forces tf above the builder's default lower bound 1e-6
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    u = ocp.control("u", -1.0, 1.0)
+    ocp.der(x, u)
+    ocp.minimize_time()
+    sol = ocp.solve(N=10)
+    assert sol.status is SolveStatus.INVALID_PROBLEM and not sol.success
+    assert sol.tf < 2e-6 and "tf_min = 1e-06" in sol.message
+    # a tf bound that coincides with the optimum without binding it is no bound at all
+    ocp2 = Ocp()
+    y = ocp2.state("y", 0.0)
+    w = ocp2.control("w")
+    ocp2.der(y, w)
+    ocp2.free_time(guess=3.0, lower=2.0, upper=5.0)
+    ocp2.minimize(final=(ocp2.tf - 2.0) ** 2, integral=w**2)
+    sol2 = ocp2.solve(N=10)
+    assert sol2.success and sol2.message == ""
+    assert sol2.tf == pytest.approx(2.0, abs=1e-3)
+
+
+NAN, INF = float("nan"), math.inf
+BAD_CALLS = {  # the call, and the field its ParameterError must name
+    "state lower nan": (lambda o, x, u: o.state("y", 0.0, lower=NAN), "state('y').lower"),
+    "state upper nan": (lambda o, x, u: o.state("y", 0.0, upper=NAN), "state('y').upper"),
+    "state lower inf": (lambda o, x, u: o.state("y", 0.0, lower=INF), "state('y').lower"),
+    "state lower > upper": (lambda o, x, u: o.state("y", 0.0, lower=2, upper=1),
+                            "state('y').lower"),
+    "state guess nan": (lambda o, x, u: o.state("y", 0.0, guess=NAN), "state('y').guess"),
+    "state guess inf": (lambda o, x, u: o.state("y", 0.0, guess=INF), "state('y').guess"),
+    "state guess out of bounds": (lambda o, x, u: o.state("y", 0.0, upper=1, guess=2),
+                                  "state('y').guess"),
+    "state start nan": (lambda o, x, u: o.state("y", NAN), "state('y').start"),
+    "state start inf": (lambda o, x, u: o.state("y", -INF), "state('y').start"),
+    "control lower nan": (lambda o, x, u: o.control("w", NAN, 1.0), "control('w').lower"),
+    "control upper -inf": (lambda o, x, u: o.control("w", -1.0, -INF), "control('w').upper"),
+    "control guess nan": (lambda o, x, u: o.control("w", -1, 1, guess=NAN),
+                          "control('w').guess"),
+    "control guess inf": (lambda o, x, u: o.control("w", guess=INF), "control('w').guess"),
+    "control guess out of bounds": (lambda o, x, u: o.control("w", -1, 1, guess=5),
+                                    "control('w').guess"),
+    "variable upper nan": (lambda o, x, u: o.variable("k", 0.0, NAN), "variable('k').upper"),
+    "variable guess inf": (lambda o, x, u: o.variable("k", 0.0, 1.0, INF),
+                           "variable('k').guess"),
+    "free_time guess nan": (lambda o, x, u: o.free_time(NAN), "free_time(guess)"),
+    "free_time guess inf": (lambda o, x, u: o.free_time(INF), "free_time(guess)"),
+    "free_time lower nan": (lambda o, x, u: o.free_time(1.0, NAN), "free_time(lower)"),
+    "free_time lower inf": (lambda o, x, u: o.free_time(1.0, INF), "free_time(lower)"),
+    "free_time upper nan": (lambda o, x, u: o.free_time(1.0, 0.1, NAN), "free_time(upper)"),
+    "path <= nan": (lambda o, x, u: o.path(x <= NAN), "path"),
+    "path <= inf": (lambda o, x, u: o.path(x <= INF), "path"),
+    "path nan inside": (lambda o, x, u: o.path(2 * x <= NAN * u), "path"),
+    "at_end == nan": (lambda o, x, u: o.at_end(x == NAN), "at_end"),
+    "at_end >= inf": (lambda o, x, u: o.at_end(x >= INF), "at_end"),
+    "der nan": (lambda o, x, u: o.der(x, NAN * u), "der"),
+    "minimize inf": (lambda o, x, u: o.minimize(integral=INF * u**2), "minimize(integral=...)"),
+    "maximize nan": (lambda o, x, u: o.maximize(final=NAN * x), "maximize(final=...)"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_CALLS))
+def test_nan_and_inf_are_refused_by_the_call_that_gives_them(case):
+    call, field = BAD_CALLS[case]
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    u = ocp.control("u", -1.0, 1.0)
+    with pytest.raises(ParameterError) as info:
+        call(ocp, x, u)
+    assert info.value.field == field
+    assert "expected" in str(info.value)
+
+
+def test_a_guess_function_returning_nan_is_named_before_the_solver_runs():
+    ocp = Ocp()
+    x = ocp.state("x", 0.0, guess=lambda tau: float("nan") if tau > 0.5 else tau)
+    u = ocp.control("u", -1.0, 1.0)
+    ocp.der(x, u)
+    ocp.fixed_time(1.0)
+    ocp.minimize(integral=(x - 1) ** 2)
+    with pytest.raises(ParameterError, match=r"state\('x'\).guess.*tau"):
+        ocp.solve(N=4)
+
+
+@pytest.mark.parametrize("N", [2.5, 10.0, 0, -3, True, "10", None, [10]])
+def test_the_number_of_intervals_must_be_a_positive_integer(N):
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    ocp.der(x, 1.0)
+    ocp.fixed_time(1.0)
+    ocp.minimize(final=x)
+    with pytest.raises(ParameterError) as info:
+        ocp.solve(N=N)
+    assert info.value.field == "N" and "integer >= 1" in str(info.value)
+    assert ocp.solve(N=3).success  # and a valid N still solves
+
+
+@pytest.mark.parametrize("T", [0, -1.0, float("nan"), math.inf, "1"])
+def test_fixed_time_names_its_own_argument(T):
+    ocp = Ocp()
+    with pytest.raises(ParameterError) as info:
+        ocp.fixed_time(T)
+    assert info.value.field == "fixed_time(T)"
+    assert "tf_min" not in str(info.value) and "lower" not in str(info.value)
+
+
+@pytest.mark.parametrize(("start", "bounds"), [(2.0, {"upper": 1.0}), (-0.5, {"lower": 0.0}),
+                                               (0.9, {"lower": 0.0, "upper": 0.5})])
+def test_a_constant_start_outside_the_state_bounds_is_refused(start, bounds):
+    import casadi as ca
+
+    for value in (start, ca.SX(start)):
+        ocp = Ocp()
+        with pytest.raises(ParameterError) as info:
+            ocp.state("h", value, **bounds)
+        assert info.value.field == "state('h').start"
+        lo, hi = bounds.get("lower", -math.inf), bounds.get("upper", math.inf)
+        assert f"[{lo:g}, {hi:g}]" in str(info.value)
+    assert Ocp().state("h", bounds.get("lower", 0.0), **bounds) is not None  # on a bound: fine
+
+
+def test_value_outside_the_time_range_is_refused_not_clamped():
+    ocp = Ocp()
+    x = ocp.state("x", 0.0)
+    ocp.der(x, 1.0)  # x = t
+    ocp.fixed_time(2.0)
+    ocp.minimize(final=x)
+    sol = ocp.solve(N=4)
+    assert sol.value(x, t=1.5) == pytest.approx(1.5)
+    assert sol.value(x, t=0.0) == 0.0 and sol.value(x, t=sol.t[-1]) == pytest.approx(2.0)
+    for t in (-0.1, 2.5, float("nan")):
+        with pytest.raises(ParameterError) as info:
+            sol.value(x, t=t)
+        assert info.value.field == "t" and "[0, tf] = [0, 2]" in str(info.value)

@@ -9,6 +9,7 @@ import pytest
 from castopt.errors import ParameterError, SolveError
 from castopt.ocp import (
     MultipleShooting,
+    Ocp,
     OptimalControlProblem,
     Phase,
     Solution,
@@ -180,6 +181,9 @@ def test_refinement_worse_than_grid_is_not_a_success(problem, method):
                                            raise_on_failure=False)
     assert out.status is SolveStatus.NUMERICAL_ERROR
     assert "worse" in out.message
+    # the worse refined point is not handed back: the grid solution is, saying so
+    assert out.cost == grid.cost and out.tf == grid.tf and out.arcs == ()
+    assert "rejected" in out.message and out.method == grid.method
 
 
 def goddard() -> OptimalControlProblem:
@@ -208,6 +212,7 @@ def test_goddard_singular_arc_is_never_refined_to_bang_bang():
         out = refinement.refine(problem, grid, raise_on_failure=False)
         statuses[N] = out.status
         assert out.status in (SolveStatus.NOT_BANG_BANG, SolveStatus.NUMERICAL_ERROR), N
+        assert out.cost <= grid.cost, (N, out.cost, grid.cost)  # never worse than the grid
         if N <= 8:  # the indicated coast arc gains: a confirmed wrong sign
             assert "confirmed" in out.message, (N, out.message)
     # the coarse grids are the ones that used to be forced: there the switching function says it
@@ -260,3 +265,141 @@ def test_needle_re_solve_confirms_only_real_improvements(problem, method):
     found = ref._confirm_needle(problem, refined, fake, {"scale": 1.0})
     assert found.status in (SolveStatus.SUCCESS, SolveStatus.ACCEPTABLE)
     assert found.cost >= refined.cost - 1e-9
+
+
+def fuller(T: float = 3.0) -> Ocp:
+    """Fuller's problem: x'' = u, |u| <= 1, min int x^2 on [0, T] from (1, 0), free end.
+
+    From (1, 0) the optimal trajectory reaches the origin at t* ~ 2.7 after infinitely many
+    switches accumulating at t*, the arcs shrinking by the ratio 0.2444 (Fuller 1963), so for
+    T = 3 no finite bang-bang structure is optimal; for T = 2 < t* the optimum is bang-bang
+    with one switch.
+    """
+    ocp = Ocp("fuller")
+    x, v = ocp.state("x", 1.0), ocp.state("v", 0.0)
+    u = ocp.control("u", -1.0, 1.0)
+    ocp.der(x, v)
+    ocp.der(v, u)
+    ocp.fixed_time(T)
+    ocp.minimize(integral=x**2)
+    return ocp
+
+
+def test_fuller_switching_function_sees_a_tail_below_the_relative_tolerance():
+    """The 4-arc refinement of Fuller's problem has a wrong sign near tf of 1e-4 max|sigma|
+    (the costate vanishes at the free end): the cost-scaled first-order gain flags it."""
+    from castopt.ocp.verify import check_switching_function
+
+    ocp = fuller()
+    pr = ocp.problem()
+    ref = SwitchingTimeRefinement(verify=False)
+    four = ref.refine(pr, ocp.solve(N=10).solution)
+    assert four.success and len(four.arcs) == 4
+    check = check_switching_function(pr, four, ref.segments, ref.substeps)
+    assert not check.ok
+    assert check.worst > -1e-3 * check.scale  # the relative test alone passes it
+    assert check.gain > 1e-9 * max(abs(four.cost), 1.0)
+    assert check.t > four.arcs[-1].t_start  # the needle sits on the last arc
+    # and the needle the check points at really lowers the cost
+    found = ref._confirm_needle(pr, four, check, None)
+    assert found.cost < four.cost - 1e-6
+
+
+def test_fuller_chattering_is_not_a_bang_bang_success():
+    sol = fuller().solve(N=10, refine=True)
+    assert sol.status is SolveStatus.NOT_BANG_BANG, sol.message
+    assert "confirmed" in sol.message
+    # what is handed back is the best refined point, better than the 4-arc one
+    assert sol.objective < 0.7640294 - 1e-6
+
+
+def test_fuller_short_horizon_is_bang_bang_and_beats_the_grid():
+    """T = 2 ends before the chattering: one switch, verified, better than a fine grid."""
+    ocp = fuller(T=2.0)
+    sol = ocp.solve(N=10, refine=True)
+    assert sol.success, sol.message
+    assert [a.levels[0] for a in sol.arcs] == [-1.0, 1.0]
+    assert sol.objective < ocp.solve(N=100).objective
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("N", range(5, 18))
+def test_fuller_is_never_a_bang_bang_success_on_any_grid(N):
+    sol = fuller().solve(N=N, refine=True)
+    assert sol.status is SolveStatus.NOT_BANG_BANG, (N, sol.message)
+
+
+@pytest.mark.parametrize("N", [3, 4])
+def test_rejected_refinement_of_a_singular_arc_hands_back_the_grid(N):
+    """x' = u, |u| <= 1, min int_0^2 x^2 from x(0) = 1: u = -1 to the origin at t = 1, then the
+    singular arc u = 0, J = 1/3. On 3 or 4 intervals the grid reads as one switch, whose
+    refinement converges to the worse bang-bang point J = 10/27: the grid is returned."""
+    ocp = Ocp("singular")
+    x, u = ocp.state("x", 1.0), ocp.control("u", -1.0, 1.0)
+    ocp.der(x, u)
+    ocp.fixed_time(2.0)
+    ocp.minimize(integral=x**2)
+    grid = ocp.solve(N=N)
+    out = ocp.solve(N=N, refine=True)
+    assert grid.success and out.status is SolveStatus.NUMERICAL_ERROR
+    assert out.objective == grid.objective < 10 / 27 - 1e-3
+    assert out.arcs == () and out.tf == grid.tf
+    assert "rejected" in out.message and "0.37037" in out.message
+
+
+def _free_motion(**kwargs) -> OptimalControlProblem:
+    """x' = u, |u| <= 1, x(0) = 0, tf in [0.01, 20]: nothing forces tf above tf_min."""
+    base = dict(name="free_motion", states=("x",), controls=("u",),
+                phases=(Phase(lambda x, u: u),), x_bounds=([-np.inf], [np.inf]),
+                u_bounds=([-1.0], [1.0]), tf_bounds=(0.01, 20.0), initial_state=[0.0],
+                minimize_time=True)
+    return OptimalControlProblem(**{**base, **kwargs})
+
+
+@pytest.mark.parametrize("phases", [1, 2])
+def test_minimum_time_stopped_only_by_tf_min_is_not_a_success(phases):
+    pr = _free_motion(phases=(Phase(lambda x, u: u),) * phases)
+    sol = MultipleShooting(N=6).solve(pr, raise_on_failure=False)
+    assert sol.tf == pytest.approx(0.01, rel=1e-6)  # the solution is the bound's
+    assert sol.status is SolveStatus.INVALID_PROBLEM and not sol.success
+    assert "tf_min = 0.01" in sol.message and "active" in sol.message
+    with pytest.raises(SolveError, match="tf_min"):
+        MultipleShooting(N=6).solve(pr)
+    # with a target the bound is inactive: an ordinary success, no message
+    reach = MultipleShooting(N=6).solve(_free_motion(terminal_constraint=lambda xf: xf - 1))
+    assert reach.success and reach.tf == pytest.approx(1.0, rel=1e-6) and reach.message == ""
+
+
+def test_an_active_horizon_tf_max_is_a_success_that_says_so():
+    # max x(tf) with x' = u, 0 <= u <= 1, tf <= 3: the horizon decides, u = 1, x(tf) = 3
+    pr = OptimalControlProblem(
+        name="horizon", states=("x",), controls=("u",), phases=(Phase(lambda x, u: u),),
+        x_bounds=([-np.inf], [np.inf]), u_bounds=([0.0], [1.0]), tf_bounds=(0.1, 3.0),
+        initial_state=[0.0], terminal_cost=lambda xf: -xf[0])
+    sol = MultipleShooting(N=6).solve(pr)
+    assert sol.success and sol.tf == pytest.approx(3.0, rel=1e-6)
+    assert "tf_max = 3" in sol.message and "active" in sol.message
+    # a fixed time is never reported as a bound
+    fixed = MultipleShooting(N=6).solve(OptimalControlProblem(
+        **{**{k: getattr(pr, k) for k in pr.__dataclass_fields__}, "tf_bounds": (3.0, 3.0)}))
+    assert fixed.success and fixed.message == ""
+
+
+@pytest.mark.parametrize("N", [2.5, 10.0, True, None, [3, 2.5], []])
+def test_multiple_shooting_names_a_bad_number_of_intervals(N):
+    with pytest.raises(ParameterError) as info:
+        MultipleShooting(N=N)
+    assert info.value.field == "N"
+    assert MultipleShooting(N=[3, 4]).N == [3, 4]  # one per phase stays accepted
+
+
+def test_a_constant_initial_state_outside_x_bounds_is_refused():
+    base = dict(name="box", states=("a", "b"), controls=("u",),
+                phases=(Phase(lambda x, u: ca.vertcat(u, u)),), x_bounds=([0, 0], [1, 1]),
+                u_bounds=([-1], [1]), tf_bounds=(1, 1), running_cost=lambda x, u: u**2)
+    with pytest.raises(ParameterError, match=r"state 'b' is 3, outside its bounds \[0, 1\]"):
+        OptimalControlProblem(**base, initial_state=[0.5, 3.0])
+    # a start that depends on a parameter cannot be checked here, a constant within is fine
+    assert OptimalControlProblem(**base, initial_state=[0.5, 1.0]).nx == 2
+    OptimalControlProblem(**base, parameters={"b0": 1},
+                          initial_state=lambda s, p: ca.vertcat(0.5, p[0]))

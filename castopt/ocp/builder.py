@@ -73,6 +73,63 @@ def _relations(name: str, rels: Sequence[Any]) -> tuple[list[ca.SX], list[ca.SX]
     return eqs, ineqs
 
 
+def _number(field: str, value: Any) -> float:
+    """``value`` as a float (a ParameterError naming ``field`` if it is not a number)."""
+    if isinstance(value, str | bool):
+        raise ParameterError(field, f"expected a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(field, f"expected a number, got {value!r}") from None
+
+
+def _bounds(where: str, lower: Any, upper: Any) -> tuple[float, float]:
+    """Checked ``(lower, upper)`` of a declaration: not NaN, ``-inf <= lower <= upper <= inf``,
+    ``lower < inf`` and ``upper > -inf`` (infinite: unbounded on that side)."""
+    lo, hi = _number(f"{where}.lower", lower), _number(f"{where}.upper", upper)
+    for name, v in (("lower", lo), ("upper", hi)):
+        if math.isnan(v):
+            raise ParameterError(f"{where}.{name}", "got nan; expected a number (+-inf: no "
+                                                    "bound on that side)")
+    if lo == math.inf:
+        raise ParameterError(f"{where}.lower", "got inf; expected a number < inf (-inf: no "
+                                               "lower bound)")
+    if hi == -math.inf:
+        raise ParameterError(f"{where}.upper", "got -inf; expected a number > -inf (inf: no "
+                                               "upper bound)")
+    if lo > hi:
+        raise ParameterError(f"{where}.lower", f"lower = {lo:g} is above upper = {hi:g}; "
+                                               f"expected lower <= upper")
+    return lo, hi
+
+
+def _value_in(field: str, value: Any, lo: float, hi: float) -> float:
+    """A finite number within ``[lo, hi]`` (a ParameterError naming ``field`` otherwise)."""
+    v = _number(field, value)
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise ParameterError(field, f"got {v:g}; expected a finite number in "
+                                    f"[{lo:g}, {hi:g}]")
+    return v
+
+
+def _finite_constants(call: str, expr: Any) -> None:
+    """Refuse an expression holding a NaN or infinite constant (it would reach the solver as
+    a NaN constraint or cost and fail there as a numerical error)."""
+    try:
+        e = ca.SX(expr)
+        f = ca.Function("scan", ca.symvar(e), [e])
+    except (NotImplementedError, TypeError, RuntimeError):
+        raise ParameterError(call, f"{expr!r} is not an expression of this problem's symbols "
+                                   "(an SX expression or a number)") from None
+    for k in range(f.n_instructions()):
+        if f.instruction_id(k) == ca.OP_CONST and not math.isfinite(f.instruction_constant(k)):
+            v = f.instruction_constant(k)
+            hint = " (a constraint against +-inf is vacuous or infeasible: leave it out)" \
+                if call in ("path", "at_end") and not math.isnan(v) else ""
+            raise ParameterError(call, f"{e} holds the constant {v}; expected finite "
+                                       f"constants{hint}")
+
+
 @dataclass
 class OcpSolution:
     """A builder solve: the core :class:`~castopt.ocp.solution.Solution` and the objective.
@@ -111,7 +168,8 @@ class OcpSolution:
         return getattr(self.solution, name)
 
     def value(self, expr: Any, t: float | None = None) -> float:
-        """An expression of states, variables, parameters and ``tf`` at time ``t`` (default tf)."""
+        """An expression of states, variables, parameters and ``tf`` at time ``t`` (default tf;
+        ``t`` in ``[0, tf]``, else a ParameterError naming ``t``)."""
         return self._ocp.evaluate(expr, self.solution, t)
 
 
@@ -152,25 +210,50 @@ class Ocp:
     def state(self, name: str, start: Any = None, *, lower: float = -math.inf,
               upper: float = math.inf, guess: Any = None) -> ca.SX:
         """A state; ``start`` is ``x(0)`` (None: free initial state within the bounds)."""
+        where = f"state('{name}')"
+        lo, hi = _bounds(where, lower, upper)
+        if guess is not None and not callable(guess):
+            guess = _value_in(f"{where}.guess", guess, lo, hi)
+        if isinstance(start, ca.SX) and start.is_constant() and start.numel() == 1:
+            start = float(start)
+        if start is not None and not isinstance(start, ca.SX | ca.MX):
+            start = _number(f"{where}.start", start)
+            if not math.isfinite(start):
+                raise ParameterError(f"{where}.start", f"got {start}; expected a finite x(0) "
+                                                       f"(None: a free initial state)")
+            if not lo <= start <= hi:
+                raise ParameterError(f"{where}.start", f"x(0) = {start:g} is outside the "
+                                     f"state's bounds [lower, upper] = [{lo:g}, {hi:g}]; "
+                                     f"expected a start within them")
+        elif isinstance(start, ca.SX):
+            _finite_constants(f"{where}.start", start)
         self._new(name)
         sym = ca.SX.sym(name)
-        self._states.append((name, sym, start, float(lower), float(upper), guess))
+        self._states.append((name, sym, start, lo, hi, guess))
         return sym
 
     def control(self, name: str, lower: float = -math.inf, upper: float = math.inf, *,
                 guess: float | None = None) -> ca.SX:
         """A piecewise-constant control with bounds (``±inf``: unbounded)."""
+        where = f"control('{name}')"
+        lo, hi = _bounds(where, lower, upper)
+        if guess is not None:
+            guess = _value_in(f"{where}.guess", guess, lo, hi)
         self._new(name)
         sym = ca.SX.sym(name)
-        self._controls.append((name, sym, float(lower), float(upper), guess))
+        self._controls.append((name, sym, lo, hi, guess))
         return sym
 
     def variable(self, name: str, lower: float = -math.inf, upper: float = math.inf,
                  guess: float | None = None) -> ca.SX:
         """A time-invariant decision variable."""
+        where = f"variable('{name}')"
+        lo, hi = _bounds(where, lower, upper)
+        if guess is not None:
+            guess = _value_in(f"{where}.guess", guess, lo, hi)
         self._new(name)
         sym = ca.SX.sym(name)
-        self._vars.append((name, sym, float(lower), float(upper), guess))
+        self._vars.append((name, sym, lo, hi, guess))
         return sym
 
     def parameter(self, name: str, size: int = 1) -> ca.SX:
@@ -199,28 +282,51 @@ class Ocp:
         if names[0] in self._der:
             raise ParameterError("der", f"state {names[0]} already has an equation "
                                  f"({names[0]}' = {self._der[names[0]]}); one der() per state")
+        _finite_constants("der", expr)
         self._der[names[0]] = ca.SX(expr)
         self._built = None
 
     def path(self, *relations: Any) -> None:
         """Constraints at every node, e.g. ``ocp.path(x <= 1 / 9)``."""
+        for rel in relations:
+            _finite_constants("path", rel)
         self._path += list(relations)
         self._built = None
 
     def at_end(self, *relations: Any) -> None:
         """Constraints at ``tf``, e.g. ``ocp.at_end(x == 0, v >= 1)``."""
+        for rel in relations:
+            _finite_constants("at_end", rel)
         self._end += list(relations)
         self._built = None
 
     def free_time(self, guess: float = 1.0, lower: float = 1e-6,
                   upper: float = math.inf) -> None:
-        """Free final time in ``[lower, upper]`` (the default, with guess 1)."""
-        self._tf_bounds, self._tf_guess = (float(lower), float(upper)), float(guess)
+        """Free final time in ``[lower, upper]`` (the default, with guess 1).
+
+        ``0 < lower <= upper <= inf`` (``lower`` finite) and ``guess`` finite in
+        ``[lower, upper]``; otherwise a ParameterError naming the argument.
+        """
+        lo = _number("free_time(lower)", lower)
+        hi = _number("free_time(upper)", upper)
+        if not (math.isfinite(lo) and lo > 0):
+            raise ParameterError("free_time(lower)", f"got {lo:g}; expected a finite number "
+                                                     f"> 0")
+        if math.isnan(hi) or hi < lo:
+            raise ParameterError("free_time(upper)", f"got {hi:g}; expected a number >= "
+                                                     f"lower = {lo:g} (inf: no upper bound)")
+        g = _value_in("free_time(guess)", guess, lo, hi)
+        self._tf_bounds, self._tf_guess = (lo, hi), g
         self._built = None
 
     def fixed_time(self, T: float) -> None:
-        """Fixed final time ``tf = T``."""
-        self.free_time(T, T, T)
+        """Fixed final time ``tf = T`` (finite, > 0; otherwise a ParameterError naming
+        ``fixed_time(T)``)."""
+        value = _number("fixed_time(T)", T)
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError("fixed_time(T)", f"got {value:g}; expected a finite final "
+                                                  f"time > 0")
+        self.free_time(value, value, value)
 
     def minimize_time(self) -> None:
         """Objective ``tf``."""
@@ -229,12 +335,16 @@ class Ocp:
 
     def minimize(self, final: Any = 0, integral: Any = 0) -> None:
         """Objective ``final(x(tf), tf) + int_0^tf integral dt``."""
+        _finite_constants("minimize(final=...)", final)
+        _finite_constants("minimize(integral=...)", integral)
         self._final, self._integral, self._sign = final, integral, 1.0
         self._min_time, self._has_objective = False, True
         self._built = None
 
     def maximize(self, final: Any = 0, integral: Any = 0) -> None:
         """Maximise ``final + int integral dt`` (solved as the minimum of its negative)."""
+        _finite_constants("maximize(final=...)", final)
+        _finite_constants("maximize(integral=...)", integral)
         self.minimize(-ca.SX(final), -ca.SX(integral))
         self._sign = -1.0
 
@@ -357,9 +467,13 @@ class Ocp:
 
         def x_of(tau: float) -> np.ndarray:
             out = []
-            for _, _, start, lo, hi, g in states:
+            for name, _, start, lo, hi, g in states:
                 if callable(g):
-                    out.append(float(g(tau)))
+                    v = _number(f"state('{name}').guess", g(tau))
+                    if not math.isfinite(v):
+                        raise ParameterError(f"state('{name}').guess", f"returns {v} at "
+                                             f"tau = {tau:g}; expected finite values")
+                    out.append(v)
                 elif g is not None:
                     out.append(float(g))
                 elif start is not None and not isinstance(start, ca.SX):
@@ -387,9 +501,9 @@ class Ocp:
         Parameters
         ----------
         N, integrator, substeps, ipopt
-            The transcription (see :class:`~castopt.ocp.multiple_shooting.MultipleShooting`);
-            ``ipopt`` defaults to :meth:`IpoptOptions.unscaled_mumps` (chosen by measurement,
-            docs/ocp.md).
+            The transcription (see :class:`~castopt.ocp.multiple_shooting.MultipleShooting`;
+            ``N`` and ``substeps`` integers >= 1); ``ipopt`` defaults to
+            :meth:`IpoptOptions.unscaled_mumps` (chosen by measurement, docs/ocp.md).
         parameters
             Values of the declared parameters.
         refine
@@ -402,6 +516,9 @@ class Ocp:
         raise_on_failure
             Raise :class:`~castopt.errors.SolveError` unless the status is success.
         """
+        if isinstance(N, bool) or not isinstance(N, int | np.integer) or N < 1:
+            raise ParameterError("N", f"expected an integer >= 1 (the number of shooting "
+                                      f"intervals), got {N!r}")
         pr = self.problem()
         key = (id(pr), N, integrator, substeps, ipopt, path_at_substeps)
         if key not in self._methods:
@@ -419,8 +536,17 @@ class Ocp:
 
     def evaluate(self, expr: Any, sol: Solution, t: float | None = None) -> float:
         """An expression of states, controls, variables, parameters, ``t`` and ``tf`` on a
-        solution at time ``t`` (default ``tf``; states interpolated linearly between nodes)."""
-        tt = sol.tf if t is None else float(t)
+        solution at time ``t`` (default ``tf``; states interpolated linearly between nodes).
+
+        ``t`` must lie in ``[0, tf]`` (within ``1e-12 max(tf, 1)`` of it, for rounding); a time
+        outside is a ParameterError naming ``t`` and the range, not a value at the nearest end.
+        """
+        tt = sol.tf if t is None else _number("t", t)
+        slack = 1e-12 * max(sol.tf, 1.0)
+        if not -slack <= tt <= sol.tf + slack:
+            raise ParameterError("t", f"t = {tt:g} is outside the solution's time range "
+                                      f"[0, tf] = [0, {sol.tf:.10g}]")
+        tt = min(max(tt, 0.0), sol.tf)
         xs = sol.state(tt)
         syms, vals = [], []
         for k, (_, s, *_) in enumerate(self._states):
