@@ -626,9 +626,38 @@ def test_davide_cli_gives_a_bare_failure_its_likely_cause(capsys, monkeypatch):
     bare = mod.DavideResult(SolveStatus.ITERATION_LIMIT, math.nan, 0.0, 0.0, None, None,
                             math.inf)
     monkeypatch.setattr(mod.DavideMinTime, "optimise", lambda self, target: bare)
-    code, _, err = run(capsys, ["solve", "davide_3d"])
+    code, _, err = run(capsys, ["solve", "davide_3d", "--no-table"])
     assert code == 1 and "status iteration_limit at target [1.5, 0.0, 0.0]" in err
     assert "likely cause: IPOPT used all of solver.max_iter" in err
+
+
+def test_davide_cli_seeds_the_global_optimum_from_the_table(capsys):
+    code, out, _ = run(capsys, ["solve", "davide_3d", "--target", "1.1", "0.9", "0.1",
+                                "--json"])
+    res = _strict(out)
+    assert code == 0 and res["status"] == "success"
+    assert res["global_method"] == "table" and res["table_seeds"]
+    assert 0 < res["solve_time_s"] < 30
+
+
+def test_davide_cli_outside_the_table_says_it_runs_the_full_search(capsys, monkeypatch):
+    import castopt.models.davide_ocp as mod
+    from castopt.ocp import SolveStatus
+
+    bare = mod.DavideResult(SolveStatus.ITERATION_LIMIT, math.nan, 0.0, 0.0, None, None,
+                            math.inf)
+    monkeypatch.setattr(mod.DavideMinTime, "optimise", lambda self, target: bare)
+    code, out, _ = run(capsys, ["solve", "davide_3d", "--target", "2.6", "0", "0", "--json"])
+    res = _strict(out)
+    assert code == 1 and res["global_method"] == "global_search"
+    assert "outside the table's domain" in res["global_method_note"]
+
+
+def test_davide_cli_refuses_an_unreadable_table(capsys, tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not a table")
+    code, _, err = run(capsys, ["solve", "davide_3d", "--table", str(bad)])
+    assert code == 2 and "bad.h5" in err
 
 
 @pytest.mark.slow
