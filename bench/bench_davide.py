@@ -288,7 +288,8 @@ def main(quick: bool = False) -> None:
     fallbacks = sum(1 for m in c_msg[1:] if "solved by IPOPT" in m)
     ratio_fn = med[FN] / med[CAST] if FN in med else math.nan
     c_arr = np.array(c_tf, dtype=float)
-    dev = {k: float(np.nanmax(np.abs(np.array(v[0], dtype=float) - c_arr)))
+    # over the warm targets 1..n-1 (target 0 is a cold IPOPT solve for castopt too)
+    dev = {k: float(np.nanmax(np.abs(np.array(v[0], dtype=float)[1:] - c_arr[1:])))
            for k, v in per.items() if k != CAST}
     rows = way_rows(ways, CAST)
     per_target = [[k, float(tg[k][0])] + [float(per[w][0][k]) for w in per]
@@ -343,10 +344,11 @@ median is {ratio_best:.3g} x castopt's (above 1: castopt faster). Expert primal-
 = {ratio_expert:.3g}; expert at tol 1e-12 / castopt = {ratio_tight:.3g}; castopt's own IPOPT
 path / its SQP = {ratio_ipopt:.3g}; rockit to_function (IPOPT) / castopt = {ratio_fn:.3g}. The
 SQP fell back to IPOPT on {fallbacks} of the {n - 1} warm targets. Largest |tf - castopt's tf|
-[s]: {", ".join(f"{k}: {v:.1e}" for k, v in dev.items())}: the SQP's tf equals the tol-1e-12
-IPOPT optimum; IPOPT at tol {tol:g} stops with its tf above it (its tensions a little inside
-their bounds). Median iterations (warm targets): castopt SQP {np.median(c_it[1:]):.0f} Newton
-steps, castopt IPOPT {np.median(i_it[1:]):.0f}, expert primal-dual
+over the warm targets [s]: {", ".join(f"{k}: {v:.1e}" for k, v in dev.items())}. Against the
+tol-1e-12 reference the SQP's tf differs by {dev[TIGHT]:.1e} s; IPOPT at tol {tol:g} stops with
+its tf about {dev[EXP]:.1e} s above (its tensions a little inside their bounds). Median
+iterations (warm targets): castopt SQP {np.median(c_it[1:]):.0f} Newton steps, castopt IPOPT
+{np.median(i_it[1:]):.0f}, expert primal-dual
 {np.median(e_it[1:]):.0f}, expert primal only {np.median(ep_it[1:]):.0f}, rockit parametric
 {np.median(p_it[1:]):.0f}. {fat_note}
 The rockit parametric time includes `set_value`/`set_initial` and rockit's per-solve
