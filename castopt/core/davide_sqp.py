@@ -288,11 +288,41 @@ def program_end(z: np.ndarray, dur_var: np.ndarray, dur_w: np.ndarray, u_var: np
 
 
 @jit
+def _rk4_step(x: np.ndarray, u: np.ndarray, h: float, attach: np.ndarray, m: float, g: float,
+              kw: np.ndarray, xn: np.ndarray) -> None:
+    """One plain RK4 step (no Jacobian): ``xn = Phi(x, u, h)``; ``kw`` is a (5, 6) work array."""
+    y = kw[4]
+    for s_ in range(4):
+        k = kw[s_]
+        if s_ == 0:
+            for i in range(6):
+                y[i] = x[i]
+        else:
+            c = 1.0 if s_ == 3 else 0.5
+            for i in range(6):
+                y[i] = x[i] + c * h * kw[s_ - 1, i]
+        k[0], k[1], k[2] = y[3], y[4], y[5]
+        ax, ay, az = 0.0, 0.0, -g
+        for i in range(3):
+            dx = y[0] - attach[i, 0]
+            dy = y[1] - attach[i, 1]
+            dz = y[2] - attach[i, 2]
+            inv = u[i] / (m * math.sqrt(dx * dx + dy * dy + dz * dz))
+            ax -= dx * inv
+            ay -= dy * inv
+            az -= dz * inv
+        k[3], k[4], k[5] = ax, ay, az
+    for i in range(6):
+        xn[i] = x[i] + h / 6.0 * (kw[0, i] + 2.0 * kw[1, i] + 2.0 * kw[2, i] + kw[3, i])
+
+
+@jit
 def program_states(z: np.ndarray, dur_var: np.ndarray, dur_w: np.ndarray, u_var: np.ndarray,
                    u_fix: np.ndarray, substeps: np.ndarray, alpha_var: int, alpha_fix: float,
                    b: float, r: float, omega0: float, m: float, g: float, x0_in: np.ndarray,
                    use_x0: bool) -> np.ndarray:
-    """States at the interval boundaries, ``(n_iv + 1, 6)``."""
+    """States at the interval boundaries, ``(n_iv + 1, 6)`` (the same RK4 arithmetic as
+    :func:`program_end`, without the Jacobians)."""
     n_iv = dur_var.shape[0]
     alpha = z[alpha_var] if alpha_var >= 0 else alpha_fix
     attach, dattach = np.empty((3, 3)), np.empty((3, 3))
@@ -305,9 +335,7 @@ def program_states(z: np.ndarray, dur_var: np.ndarray, dur_w: np.ndarray, u_var:
     x = x0.copy()
     out[0] = x
     xn = np.empty(6)
-    D = np.empty((6, 11))
     kw = np.empty((5, 6))
-    Dw = np.empty((5, 6, 11))
     u = np.empty(3)
     for k in range(n_iv):
         dur = dur_w[k] * z[dur_var[k]]
@@ -315,7 +343,7 @@ def program_states(z: np.ndarray, dur_var: np.ndarray, dur_w: np.ndarray, u_var:
             u[i] = z[u_var[k, i]] if u_var[k, i] >= 0 else u_fix[k, i]
         S = substeps[k]
         for _ in range(S):
-            rk4_step_jac(x, u, dur / S, attach, dattach, m, g, xn, D, kw, Dw)
+            _rk4_step(x, u, dur / S, attach, m, g, kw, xn)
             for i in range(6):
                 x[i] = xn[i]
         out[k + 1] = x

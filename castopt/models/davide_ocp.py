@@ -523,7 +523,7 @@ class DavideMinTime:
                           f"{grid.tf:.10g})")
         inserted, note = 0, ""
         while True:
-            worst, scale, arc, cable, frac = self.sqp.switching_check(sol, steps)
+            worst, scale, arc, cable, frac = self.sqp.switching_check(sol, max(16, steps // 8))
             if worst <= ref.verify_tol * scale:
                 break
             # a needle of the other level where the switching function has the wrong sign:

@@ -274,7 +274,9 @@ class DavideSQP:
 
         Returns ``(worst, scale, arc, cable, fraction)`` of
         :func:`castopt.core.davide_sqp.switching_margin` (``worst > tol * scale``: a needle
-        variation of that cable, at that fraction of that arc, lowers tf to first order).
+        variation of that cable, at that fraction of that arc, lowers tf to first order). The
+        costate is carried on ``steps_per_arc`` RK4 steps per arc (a sign check: a coarser
+        integration than the solve's is enough).
         """
         levels = np.asarray(sol.u, dtype=float)
         free = sol.warm["z"].size > len(levels)
