@@ -345,3 +345,58 @@ def test_value_outside_the_time_range_is_refused_not_clamped():
         with pytest.raises(ParameterError) as info:
             sol.value(x, t=t)
         assert info.value.field == "t" and "[0, tf] = [0, 2]" in str(info.value)
+
+
+def _double_integrator(**units) -> Ocp:
+    """x'' = u, |u| <= 1, from rest at 1 to rest at 0 in minimum time (tf = 2), with the given
+    units of x, v, u (and ``time_unit``)."""
+    ocp = Ocp("double_integrator", **({"time_unit": units.pop("t")} if "t" in units else {}))
+    x = ocp.state("x", 1.0, unit=units.get("x"))
+    v = ocp.state("v", 0.0, unit=units.get("v"))
+    u = ocp.control("u", -1.0, 1.0, unit=units.get("u"))
+    ocp.der(x, v)
+    ocp.der(v, u)
+    ocp.at_end(x == 0, v == 0)
+    ocp.minimize_time()
+    return ocp
+
+
+def test_declared_units_fill_the_problem_and_the_refined_solution(tmp_path):
+    ocp = _double_integrator(x="m", v="m/s", u="m/s^2", t="min")
+    assert ocp.problem().units == {"x": "m", "v": "m/s", "u": "m/s^2", "t": "min"}
+    sol = ocp.solve(N=20, refine=True)
+    assert sol.success and sol.arcs  # refined: the switching-time solution
+    assert sol.units == ocp.problem().units
+    labels = [ax.get_ylabel() for ax in sol.plot().axes if ax.get_visible()]
+    assert labels == ["x [m]", "v [m/s]", "u [m/s^2]"]
+    from castopt.ocp import Solution
+
+    path = sol.save(tmp_path / "di.h5")  # no problem given: the units are the solution's
+    assert Solution.load(path).units == ocp.problem().units
+
+
+def test_units_of_variables_parameters_and_free_starts():
+    ocp = Ocp("units")
+    x = ocp.state("x", None, lower=-5, upper=5, unit="m")
+    a = ocp.variable("a", 0.0, 2.0, 1.0, unit="N")
+    k = ocp.parameter("k", unit="1/s")
+    u = ocp.control("u", unit="m/s")
+    ocp.der(x, k * u)
+    ocp.at_end(x == a)
+    ocp.fixed_time(1.0)
+    ocp.minimize(integral=u**2)
+    units = ocp.problem().units
+    assert units == {"t": "s", "x": "m", "x(0)": "m", "a": "N", "k": "1/s", "u": "m/s"}
+    assert _double_integrator().problem().units == {"t": "s"}  # no unit declared
+
+
+@pytest.mark.parametrize("call", [
+    lambda o: o.state("x", 0.0, unit=3),
+    lambda o: o.control("u", unit=b"m"),
+    lambda o: o.variable("a", unit=1.0),
+    lambda o: o.parameter("p", unit=["m"]),
+    lambda o: Ocp("o", time_unit=60),
+])
+def test_a_unit_that_is_not_a_string_is_refused(call):
+    with pytest.raises(ParameterError, match=r"\.unit|time_unit.*expected a string"):
+        call(Ocp("o"))

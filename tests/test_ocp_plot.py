@@ -124,3 +124,22 @@ def test_the_figure_draws_itself_once_in_a_notebook(refined, tmp_path):
     from matplotlib._pylab_helpers import Gcf
 
     assert all(m.canvas.figure is not fig for m in Gcf.get_all_fig_managers())  # not in pyplot
+
+
+def test_a_refined_solution_keeps_the_problem_units():
+    import casadi as ca
+
+    from castopt.ocp import refine_switching
+
+    pr = OptimalControlProblem(
+        name="di", states=("x", "v"), controls=("u",),
+        phases=(Phase(lambda x, u: ca.vertcat(x[1], u[0])),),
+        x_bounds=([-np.inf, -np.inf], [np.inf, np.inf]), u_bounds=([-1.0], [1.0]),
+        tf_bounds=(0.1, 10.0), initial_state=[1.0, 0.0], minimize_time=True,
+        terminal_constraint=lambda xf: xf, units={"x": "m", "v": "m/s", "u": "m/s^2"})
+    grid = solve(pr, MultipleShooting(N=20))
+    refined = refine_switching(pr, grid)
+    assert refined.success and refined.arcs
+    assert refined.units == pr.units
+    assert [ax.get_ylabel() for ax in _visible(refined.plot())] == ["x [m]", "v [m/s]",
+                                                                     "u [m/s^2]"]

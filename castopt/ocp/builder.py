@@ -14,12 +14,16 @@ Symbols come from the builder, constraints are CasADi relations between expressi
     ocp.minimize_time()
     sol = ocp.solve(N=40, refine=True)  # tf = 2, one switch at t = 1
 
-- ``state(name, start=..., lower=, upper=, guess=)``: ``start`` is ``x(0)`` (a number or an
-  expression of parameters and variables), or None for a free initial state (then ``x(0)`` is a
-  decision variable, available as :meth:`Ocp.initial` for boundary constraints linking start
-  and end);
-- ``control(name, lower=-inf, upper=inf, guess=)``, ``variable(name, lower, upper, guess)`` (a
-  time-invariant decision variable), ``parameter(name, size)`` (a value given at solve time);
+- ``state(name, start=..., lower=, upper=, guess=, unit=)``: ``start`` is ``x(0)`` (a number or
+  an expression of parameters and variables), or None for a free initial state (then ``x(0)``
+  is a decision variable, available as :meth:`Ocp.initial` for boundary constraints linking
+  start and end);
+- ``control(name, lower=-inf, upper=inf, guess=, unit=)``, ``variable(name, lower, upper, guess,
+  unit=)`` (a time-invariant decision variable), ``parameter(name, size, unit=)`` (a value given
+  at solve time);
+- ``unit`` (a string such as ``"m/s"``, optional) goes into the problem's ``units``
+  (:attr:`OptimalControlProblem.units`): the plot's axis labels and the saved solution carry it;
+  ``Ocp(name, time_unit="s")`` is the unit of ``t``;
 - ``ocp.t`` is the time (it may appear in dynamics and costs: non-autonomous problems);
 - ``der(x, expr)``; ``path(rel, ...)`` (at every node); ``at_end(rel, ...)`` (at ``tf``:
   equalities and inequalities, of the final states, ``ocp.tf``, initial states, variables and
@@ -112,6 +116,14 @@ def _value_in(field: str, value: Any, lo: float, hi: float) -> float:
     return v
 
 
+def _unit(where: str, unit: Any) -> str | None:
+    """A declaration's unit: None or a string (a ParameterError naming ``where.unit``)."""
+    if unit is not None and not isinstance(unit, str):
+        raise ParameterError(f"{where}.unit", f"expected a string such as 'm/s' (or None), got "
+                                              f"{unit!r}")
+    return unit
+
+
 def _finite_constants(call: str, expr: Any) -> None:
     """Refuse an expression holding a NaN or infinite constant (it would reach the solver as
     a NaN constraint or cost and fail there as a numerical error)."""
@@ -174,10 +186,19 @@ class OcpSolution:
 
 
 class Ocp:
-    """Builder of a single-phase optimal-control problem (see the module docstring)."""
+    """Builder of a single-phase optimal-control problem (see the module docstring).
 
-    def __init__(self, name: str = "ocp") -> None:
+    Parameters
+    ----------
+    name
+        The problem's name.
+    time_unit
+        The unit of the time ``t`` (and ``tf``) in the problem's units.
+    """
+
+    def __init__(self, name: str = "ocp", *, time_unit: str = "s") -> None:
         self.name = name
+        self._units: dict[str, str] = {"t": _unit("Ocp(time_unit)", time_unit) or "s"}
         self._states: list[tuple[str, ca.SX, Any, float, float, Any]] = []
         self._controls: list[tuple[str, ca.SX, float, float, Any]] = []
         self._vars: list[tuple[str, ca.SX, float, float, float | None]] = []
@@ -200,17 +221,21 @@ class Ocp:
         self._refinement: SwitchingTimeRefinement | None = None
 
     # ----------------------------------------------------------------- symbols
-    def _new(self, name: str) -> None:
+    def _new(self, name: str, unit: str | None = None) -> None:
         taken = {n for n, *_ in self._states} | {n for n, *_ in self._controls} | \
             {n for n, *_ in self._vars} | {n for n, _ in self._pars}
         if name in taken or name in ("t", "tf"):
             raise ParameterError(name, "name already used (or reserved: t, tf)")
+        if unit is not None:
+            self._units[name] = unit
         self._built = None
 
     def state(self, name: str, start: Any = None, *, lower: float = -math.inf,
-              upper: float = math.inf, guess: Any = None) -> ca.SX:
-        """A state; ``start`` is ``x(0)`` (None: free initial state within the bounds)."""
+              upper: float = math.inf, guess: Any = None, unit: str | None = None) -> ca.SX:
+        """A state; ``start`` is ``x(0)`` (None: free initial state within the bounds);
+        ``unit`` (e.g. ``"m"``) labels it in plots and files."""
         where = f"state('{name}')"
+        unit = _unit(where, unit)
         lo, hi = _bounds(where, lower, upper)
         if guess is not None and not callable(guess):
             guess = _value_in(f"{where}.guess", guess, lo, hi)
@@ -227,38 +252,43 @@ class Ocp:
                                      f"expected a start within them")
         elif isinstance(start, ca.SX):
             _finite_constants(f"{where}.start", start)
-        self._new(name)
+        self._new(name, unit)
         sym = ca.SX.sym(name)
         self._states.append((name, sym, start, lo, hi, guess))
         return sym
 
     def control(self, name: str, lower: float = -math.inf, upper: float = math.inf, *,
-                guess: float | None = None) -> ca.SX:
-        """A piecewise-constant control with bounds (``±inf``: unbounded)."""
+                guess: float | None = None, unit: str | None = None) -> ca.SX:
+        """A piecewise-constant control with bounds (``±inf``: unbounded) and an optional
+        ``unit``."""
         where = f"control('{name}')"
+        unit = _unit(where, unit)
         lo, hi = _bounds(where, lower, upper)
         if guess is not None:
             guess = _value_in(f"{where}.guess", guess, lo, hi)
-        self._new(name)
+        self._new(name, unit)
         sym = ca.SX.sym(name)
         self._controls.append((name, sym, lo, hi, guess))
         return sym
 
     def variable(self, name: str, lower: float = -math.inf, upper: float = math.inf,
-                 guess: float | None = None) -> ca.SX:
-        """A time-invariant decision variable."""
+                 guess: float | None = None, *, unit: str | None = None) -> ca.SX:
+        """A time-invariant decision variable (with an optional ``unit``)."""
         where = f"variable('{name}')"
+        unit = _unit(where, unit)
         lo, hi = _bounds(where, lower, upper)
         if guess is not None:
             guess = _value_in(f"{where}.guess", guess, lo, hi)
-        self._new(name)
+        self._new(name, unit)
         sym = ca.SX.sym(name)
         self._vars.append((name, sym, lo, hi, guess))
         return sym
 
-    def parameter(self, name: str, size: int = 1) -> ca.SX:
-        """A parameter whose value is given to :meth:`solve` (``parameters={name: value}``)."""
-        self._new(name)
+    def parameter(self, name: str, size: int = 1, *, unit: str | None = None) -> ca.SX:
+        """A parameter whose value is given to :meth:`solve` (``parameters={name: value}``),
+        with an optional ``unit``."""
+        unit = _unit(f"parameter('{name}')", unit)
+        self._new(name, unit)
         sym = ca.SX.sym(name, size)
         self._pars.append((name, sym))
         return sym
@@ -457,9 +487,20 @@ class Ocp:
                 "running_cost", args, [integral]),
             minimize_time=self._min_time,
             tf_guess=self._tf_guess,
+            units=self._problem_units(statics),
         )
         self._built = pr
         return pr
+
+    def _problem_units(self, statics: list[StaticVariable]) -> dict[str, str]:
+        """The declared units, plus those of the free initial states ``name(0)`` (the
+        state's)."""
+        units = dict(self._units)
+        names = {st.name for st in statics}
+        for name, *_ in self._states:
+            if f"{name}(0)" in names and name in self._units:
+                units[f"{name}(0)"] = self._units[name]
+        return units
 
     # ----------------------------------------------------------------- solve
     def _guess(self, pr: OptimalControlProblem, parameters: dict[str, Any]) -> dict[str, Any]:

@@ -503,6 +503,7 @@ class SwitchingTimeRefinement:
             control_names=problem.controls,
             method=f"switching_time(arcs={len(arcs)}, segments={G}, rk4 x{self.substeps})",
             arcs=arcs,
+            units={**problem.units, **guess.units},  # the grid solution's own win, as in save
             # multipliers for the switching-function check (not a warm start of a grid NLP)
             warm={"lam_g": raw.lam_g, "continuity": nlp.meta["continuity"]},
         )
