@@ -211,6 +211,36 @@ def test_a_truncated_file_is_named(tmp_path):
     assert str(exc.value).startswith(str(path))
 
 
+def _flip(path: Path, offset: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0x01  # one bit of one byte
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_bit_in_a_dataset_is_detected(tmp_path):
+    sol = _synthetic()
+    path = sol.save(tmp_path / "s.h5")
+    with h5py.File(path, "r") as h:
+        ds = h["x"].id
+        offset = ds.get_chunk_info(0).byte_offset if h["x"].chunks else ds.get_offset()
+    _flip(path, offset + 3)
+    with pytest.raises(ParameterError) as exc:  # not a solution with one wrong number
+        Solution.load(path)
+    assert str(exc.value).startswith(f"{path}: ") and "damaged" in str(exc.value)
+
+
+def test_a_flipped_bit_in_an_attribute_is_detected(tmp_path):
+    sol = dataclasses.replace(_synthetic(), tf=1.2345678901234567)
+    path = sol.save(tmp_path / "s.h5")
+    data = path.read_bytes()
+    offset = data.find(np.float64(sol.tf).tobytes())
+    assert offset > 0 and data.count(np.float64(sol.tf).tobytes()) == 1
+    _flip(path, offset)  # the lowest bit of the mantissa of tf
+    with pytest.raises(ParameterError) as exc:
+        Solution.load(path)
+    assert str(exc.value).startswith(f"{path}: ") and "damaged" in str(exc.value)
+
+
 def test_a_foreign_hdf5_file_names_the_format_field(tmp_path):
     path = tmp_path / "foreign.h5"
     with h5py.File(path, "w") as h:

@@ -1,7 +1,9 @@
 """Solution files: one :class:`~castopt.ocp.solution.Solution` in HDF5, and problem digests.
 
 Format ``castopt.solution`` version 1 (one HDF5 file, written to a temporary name and renamed,
-so that a reader sees a complete file or none):
+so that a reader sees a complete file or none; HDF5 1.10 file format, whose metadata -- the
+attributes included -- carries checksums, and every non-scalar dataset with a Fletcher-32
+checksum, so that a damaged byte is an error on reading, not a wrong number):
 
 - root attributes: ``format = "castopt.solution"``, ``format_version = 1``, ``castopt_version``;
   ``problem``, ``digest`` (:func:`problem_digest` of the solved problem, or a digest given by the
@@ -14,8 +16,8 @@ so that a reader sees a complete file or none):
   ``arcs/levels (arcs, nu)``, ``arcs/phase (arcs,)``, ``arcs/times (arcs, 2)`` (start, end) and
   ``parameters/p<i>`` (the value of ``parameter_names[i]``, in its own shape).
 
-Reading checks every field (presence, type, shape) and raises a
-:class:`~castopt.errors.ParameterError` naming the file and the field. The solver's multipliers
+Reading checks every field (presence, type, shape) and the checksums, and raises a
+:class:`~castopt.errors.ParameterError` naming the file (and the field). The solver's multipliers
 (``Solution.warm``) are not stored.
 """
 
@@ -42,6 +44,15 @@ FORMAT_VERSION = 1
 _STRINGS = ("problem", "digest", "status", "return_status", "method", "message")
 _FLOATS = ("tf", "cost", "wall_time", "max_violation")
 _LISTS = ("state_names", "control_names", "static_names", "parameter_names")
+
+#: HDF5 file-format bounds of the files written (1.10: checksummed metadata).
+LIBVER = ("v110", "v110")
+
+
+def _dataset(group: Any, name: str, data: np.ndarray) -> None:
+    """``group[name] = data``, with a Fletcher-32 checksum unless ``data`` is a scalar (HDF5
+    checksums only chunked datasets, and a scalar cannot be chunked)."""
+    group.create_dataset(name, data=data, fletcher32=np.ndim(data) > 0)
 
 
 # --------------------------------------------------------------------------- digest
@@ -118,7 +129,7 @@ def write_solution(path: str | Path, solution: Solution, *, digest: str = "",
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        with h5py.File(tmp, "w") as h:
+        with h5py.File(tmp, "w", libver=LIBVER) as h:
             a = h.attrs
             a["format"] = FORMAT
             a["format_version"] = FORMAT_VERSION
@@ -137,24 +148,27 @@ def write_solution(path: str | Path, solution: Solution, *, digest: str = "",
             for key in _LISTS:
                 a[key] = json.dumps([str(v) for v in lists[key]])
             a["units"] = json.dumps(dict(solution.units if units is None else units))
-            h["t"] = np.asarray(solution.t, dtype=float)
-            h["x"] = np.asarray(solution.x, dtype=float)
-            h["u"] = np.asarray(solution.u, dtype=float)
-            h["phase_of_interval"] = np.asarray(solution.phase_of_interval, dtype=np.int64)
-            h["phase_durations"] = np.asarray(solution.phase_durations, dtype=float)
-            h["statics"] = np.array([solution.statics[k] for k in solution.statics], dtype=float)
+            _dataset(h, "t", np.asarray(solution.t, dtype=float))
+            _dataset(h, "x", np.asarray(solution.x, dtype=float))
+            _dataset(h, "u", np.asarray(solution.u, dtype=float))
+            _dataset(h, "phase_of_interval", np.asarray(solution.phase_of_interval,
+                                                        dtype=np.int64))
+            _dataset(h, "phase_durations", np.asarray(solution.phase_durations, dtype=float))
+            _dataset(h, "statics", np.array([solution.statics[k] for k in solution.statics],
+                                            dtype=float))
             arcs = h.create_group("arcs")
             nu = len(solution.control_names)
             levels = np.zeros((len(solution.arcs), nu))
             for i, arc in enumerate(solution.arcs):
                 levels[i] = arc.levels
-            arcs["levels"] = levels
-            arcs["phase"] = np.array([arc.phase for arc in solution.arcs], dtype=np.int64)
-            arcs["times"] = np.array([[arc.t_start, arc.t_end] for arc in solution.arcs],
-                                     dtype=float).reshape(-1, 2)
+            _dataset(arcs, "levels", levels)
+            _dataset(arcs, "phase", np.array([arc.phase for arc in solution.arcs],
+                                             dtype=np.int64))
+            _dataset(arcs, "times", np.array([[arc.t_start, arc.t_end] for arc in solution.arcs],
+                                             dtype=float).reshape(-1, 2))
             pars = h.create_group("parameters")
             for i, value in enumerate(solution.parameters.values()):
-                pars[f"p{i}"] = np.asarray(value, dtype=float)
+                _dataset(pars, f"p{i}", np.asarray(value, dtype=float))
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -266,65 +280,79 @@ def read_solution(path: str | Path,
                              f"another kind), so not a castopt solution file "
                              f"({' '.join(str(exc).split())})") from None
     with h:
-        r = _Reader(path, h)
-        fmt = r.attr("format") if "format" in h.attrs else None
-        if isinstance(fmt, bytes):
-            fmt = fmt.decode("utf-8", "replace")
-        if fmt != FORMAT:
-            what = "missing" if fmt is None else f"{fmt!r}"
-            hint = " (it is a castopt lookup table: read it with castopt.lut.LookupTable.load)" \
-                if "filetype" in h.attrs and "points" in h else ""
-            raise r.fail("format", f"{what}; expected {FORMAT!r}: not a castopt solution "
-                                   f"file{hint}")
-        version = r.number("format_version", int)
-        if version != FORMAT_VERSION:
-            raise r.fail("format_version", f"{version}; this castopt reads version "
-                                           f"{FORMAT_VERSION}")
-        out: dict[str, Any] = {k: r.string(k) for k in _STRINGS}
         try:
-            out["status"] = SolveStatus(out["status"])
-        except ValueError:
-            raise r.fail("status", f"{out['status']!r} is not a status; expected one of "
-                                   f"{[s.value for s in SolveStatus]}") from None
-        out.update({k: r.number(k, float) for k in _FLOATS})
-        out["iterations"] = r.number("iterations", int)
-        names = {k: r.json(k, list) for k in _LISTS}
-        out["units"] = r.json("units", dict)
-        nx, nu = len(names["state_names"]), len(names["control_names"])
-        t = r.array("t", (None,))
-        n = len(t)
-        if n < 1:
-            raise r.fail("t", "empty; expected at least one node")
-        out["t"] = t
-        out["x"] = r.array("x", (n, nx))
-        out["u"] = r.array("u", (n - 1, nu))
-        out["phase_of_interval"] = r.array("phase_of_interval", (n - 1,), integer=True)
-        out["phase_durations"] = r.array("phase_durations", (None,))
-        statics = r.array("statics", (len(names["static_names"]),))
-        out["statics"] = {k: float(v) for k, v in zip(names["static_names"], statics,
-                                                      strict=True)}
-        levels = r.array("arcs/levels", (None, nu))
-        out["arc_levels"] = levels
-        out["arc_phase"] = r.array("arcs/phase", (len(levels),), integer=True)
-        out["arc_times"] = r.array("arcs/times", (len(levels), 2))
-        params = {}
-        for i, name in enumerate(names["parameter_names"]):
-            key = f"parameters/p{i}"
-            if key not in h:
-                raise r.fail(key, f"missing (the value of parameter {name!r})")
-            params[name] = r.array(key, tuple(None for _ in h[key].shape))
-        out["parameters"] = params
-        out["state_names"] = tuple(names["state_names"])
-        out["control_names"] = tuple(names["control_names"])
+            out = _read_fields(_Reader(path, h), h)
+        except ParameterError:
+            raise
+        except (OSError, KeyError, RuntimeError, TypeError, ValueError) as exc:
+            # h5py's word for a failed checksum or a damaged structure found past the opening
+            raise ParameterError(str(path), f"damaged (a checksum or a structure check failed "
+                                 f"on reading: {' '.join(str(exc).split())})") from None
     if expect is not None:
         want = expect if isinstance(expect, str) else problem_digest(expect)
         got = out["digest"]
         of = "" if isinstance(expect, str) else f" of problem {expect.name!r}"
         if not got:
-            raise r.fail("digest", f"empty (saved without its problem), so it cannot be checked "
-                                   f"against the expected {want[:16]}...{of}")
+            raise ParameterError(str(path), f"field 'digest': empty (saved without its "
+                                 f"problem), so it cannot be checked against the expected "
+                                 f"{want[:16]}...{of}")
         if got != want:
-            raise r.fail("digest", f"{got[:16]}... (problem {out['problem']!r}) is not the "
-                                   f"expected {want[:16]}...{of}: the file holds a solution of "
-                                   f"another problem (or of another version of it)")
+            raise ParameterError(str(path), f"field 'digest': {got[:16]}... (problem "
+                                 f"{out['problem']!r}) is not the expected {want[:16]}...{of}: "
+                                 f"the file holds a solution of another problem (or of another "
+                                 f"version of it)")
+    return out
+
+
+def _read_fields(r: _Reader, h: Any) -> dict[str, Any]:
+    """Every field of the open solution file ``h`` (see :func:`read_solution`), checked."""
+    fmt = r.attr("format") if "format" in h.attrs else None
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode("utf-8", "replace")
+    if fmt != FORMAT:
+        what = "missing" if fmt is None else f"{fmt!r}"
+        hint = " (it is a castopt lookup table: read it with castopt.lut.LookupTable.load)" \
+            if "filetype" in h.attrs and "points" in h else ""
+        raise r.fail("format", f"{what}; expected {FORMAT!r}: not a castopt solution "
+                               f"file{hint}")
+    version = r.number("format_version", int)
+    if version != FORMAT_VERSION:
+        raise r.fail("format_version", f"{version}; this castopt reads version "
+                                       f"{FORMAT_VERSION}")
+    out: dict[str, Any] = {k: r.string(k) for k in _STRINGS}
+    try:
+        out["status"] = SolveStatus(out["status"])
+    except ValueError:
+        raise r.fail("status", f"{out['status']!r} is not a status; expected one of "
+                               f"{[s.value for s in SolveStatus]}") from None
+    out.update({k: r.number(k, float) for k in _FLOATS})
+    out["iterations"] = r.number("iterations", int)
+    names = {k: r.json(k, list) for k in _LISTS}
+    out["units"] = r.json("units", dict)
+    nx, nu = len(names["state_names"]), len(names["control_names"])
+    t = r.array("t", (None,))
+    n = len(t)
+    if n < 1:
+        raise r.fail("t", "empty; expected at least one node")
+    out["t"] = t
+    out["x"] = r.array("x", (n, nx))
+    out["u"] = r.array("u", (n - 1, nu))
+    out["phase_of_interval"] = r.array("phase_of_interval", (n - 1,), integer=True)
+    out["phase_durations"] = r.array("phase_durations", (None,))
+    statics = r.array("statics", (len(names["static_names"]),))
+    out["statics"] = {k: float(v) for k, v in zip(names["static_names"], statics,
+                                                  strict=True)}
+    levels = r.array("arcs/levels", (None, nu))
+    out["arc_levels"] = levels
+    out["arc_phase"] = r.array("arcs/phase", (len(levels),), integer=True)
+    out["arc_times"] = r.array("arcs/times", (len(levels), 2))
+    params = {}
+    for i, name in enumerate(names["parameter_names"]):
+        key = f"parameters/p{i}"
+        if key not in h:
+            raise r.fail(key, f"missing (the value of parameter {name!r})")
+        params[name] = r.array(key, tuple(None for _ in h[key].shape))
+    out["parameters"] = params
+    out["state_names"] = tuple(names["state_names"])
+    out["control_names"] = tuple(names["control_names"])
     return out
