@@ -62,6 +62,48 @@ def test_public_modules_found():
     assert "castopt.commands._util" not in names
 
 
+def test_module_docstrings_are_valid_restructuredtext():
+    """Each public module's docstring parses as reStructuredText without an error (``|a|`` is a
+    substitution, an indented formula a block quote): what the full build would stop on, in a
+    second. Sphinx's roles are stood in for by literals."""
+    import importlib
+    import io
+
+    import docutils.core
+    from docutils import nodes
+    from docutils.parsers.rst import roles
+
+    for role in ("class", "func", "meth", "mod", "attr", "data", "exc", "obj", "ref", "doc"):
+        roles.register_generic_role(role, nodes.literal)
+    bad = {}
+    for name in public_modules():
+        doc = importlib.import_module(name).__doc__
+        if not doc:
+            continue
+        errors = io.StringIO()
+        docutils.core.publish_doctree(doc, settings_overrides={
+            "report_level": 3, "halt_level": 5, "warning_stream": errors})
+        if errors.getvalue():
+            bad[name] = errors.getvalue().strip()
+    assert not bad, bad
+
+
+def test_page_links_stay_inside_the_site():
+    """Every relative link of a page names a file of docs/ itself: a link out of it
+    (``../notebooks/...``), or through the ``docs/notebooks`` link to the notebooks folder (MyST
+    follows it out of the site), is a warning of the build (link a notebook as
+    ``{doc}`notebooks/NAME```)."""
+    bad = []
+    for page in DOCS.glob("*.md"):
+        for target in re.findall(r"\]\(([^)#\s]+)", page.read_text()):
+            if re.match(r"[a-z]+:", target):  # http:, mailto:, ...
+                continue
+            resolved = (DOCS / target).resolve()
+            if not resolved.is_relative_to(DOCS.resolve()) or not resolved.exists():
+                bad.append((page.name, target))
+    assert not bad
+
+
 @pytest.mark.slow
 def test_docs_build(tmp_path):
     out = tmp_path / "html"

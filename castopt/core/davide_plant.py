@@ -2,7 +2,7 @@
 
 The end-effector (state ``x = (p, v)``, world frame of :mod:`castopt.models.davide`: ``z`` up) is
 pulled by three cables towards the attachment points ``a_i`` with tensions ``u_i``, under gravity
-and a constant disturbance force ``F`` (a horizontal wind the controller does not know):
+and a constant disturbance force ``F`` (a horizontal wind the controller does not know)::
 
     m p'' = -sum_i u_i (p - a_i) / |p - a_i| - m g e_z + F.
 
