@@ -127,3 +127,38 @@ def _draw_default_fig7(tmp_path: Path, capsys) -> Path:
     assert main(["figures", "fig7", "--quick", "--out", str(out)]) == 0
     capsys.readouterr()
     return out / "fig7.png"
+
+
+def test_montecarlo_sidecar_command_redraws_its_figure(tmp_path, monkeypatch, capsys):
+    """``montecarlo.json`` is the figure's sidecar: strict JSON whose ``command`` is the command
+    as typed (not the test runner's argv) and redraws ``montecarlo.png`` pixel for pixel."""
+    out = tmp_path / "mc"
+    argv = ["montecarlo", "--trials", "2", "--workers", "1", "--no-oracle",
+            "--controllers", "impulse,variational", "--out", str(out), "-q"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    text = (out / "montecarlo.json").read_text()
+    side = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in montecarlo.json"))
+    assert side["figure"] == "montecarlo"
+    assert shlex.split(side["command"]) == ["castopt", *argv]
+    assert side["feasible_fraction"] is None  # no oracle: unknown, not NaN
+    _, pixels = _content(out / "montecarlo.png")
+    (out / "montecarlo.png").unlink()
+    _run_recorded(out / "montecarlo.png", tmp_path / "cwd", monkeypatch, capsys)
+    side2, pixels2 = _content(out / "montecarlo.png")
+    drawn = ("trial", "controller", "caught", "miss", "speed", "direction")  # not timings
+    assert [[r[k] for k in drawn] for r in side2["rows"]] == \
+        [[r[k] for k in drawn] for r in side["rows"]]
+    assert pixels2.shape == pixels.shape and np.array_equal(pixels2, pixels)
+
+
+def test_montecarlo_figure_says_when_the_oracle_did_not_run():
+    from castopt.figures.montecarlo import draw
+    from castopt.sim.montecarlo import summarise
+
+    rows = [{"trial": i, "controller": "a", "caught": True, "miss": 0.01, "tv": 0.0, "slack": 0,
+             "speed": 0.0, "direction": 1.0, "feasible": None} for i in range(3)]
+    fig = draw({"rows": rows, "summary": summarise(rows, ("a",)), "trials": 3,
+                "feasible_fraction": math.nan})
+    title = fig._suptitle.get_text()
+    assert "nan" not in title and "oracle not run" in title

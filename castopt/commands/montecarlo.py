@@ -2,6 +2,10 @@
 
 Writes ``montecarlo.md`` (table), ``montecarlo.json`` (every trial and the summary) and
 ``montecarlo.png`` (miss CDF, success rates with 95 % Wilson intervals) to ``--out``.
+``montecarlo.json`` is also the figure's sidecar: its ``command`` (the command as it was typed)
+redraws ``montecarlo.png``, and it has the sidecar keys of :func:`castopt.figures.save.save_figure`
+(``figure``, ``castopt_version``, ``created``, the figure's facts). It is strict JSON
+(non-finite numbers are ``null``).
 """
 
 from __future__ import annotations
@@ -51,7 +55,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     d = output_dir(args.out) if args.out is not None else None  # before hours of trials
     res = run_montecarlo(args.trials, args.seed, args.workers, ctrls, overrides,
                          progress=enabled(args), oracle=not args.no_oracle)
-    command = " ".join(shlex.quote(a) for a in ["castopt", *sys.argv[1:]])
+    words = getattr(args, "invocation", None) or sys.argv[1:]
+    command = " ".join(shlex.quote(a) for a in ["castopt", *words])
     table = markdown_table(res)
     import os
 
@@ -70,12 +75,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             f"{res['oracle']['caught_by_a_controller_not_by_the_oracle']})\n\n"
             "Cells: rate (caught/n) [95% Wilson interval].\n\n"
             f"{table}\n")
-        (d / "montecarlo.json").write_text(json.dumps({**out, "rows": res["rows"]}, indent=1,
-                                                      default=str))
+        import time
+
+        import matplotlib.pyplot as plt
+
+        import castopt
+        from castopt.cli import _to_jsonable
         from castopt.figures.montecarlo import draw
 
         fig = draw(res)
-        fig.savefig(d / "montecarlo.png", dpi=110)
+        fig.savefig(d / "montecarlo.png", dpi=110, metadata={
+            "Title": "montecarlo", "Software": f"castopt {castopt.__version__}",
+            "Description": f"made by: {command}"})
+        facts = dict(getattr(fig, "castopt_facts", {}) or {})
+        plt.close(fig)
+        sidecar = {"figure": "montecarlo", "castopt_version": castopt.__version__,
+                   "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **facts}
+        (d / "montecarlo.json").write_text(json.dumps(
+            _to_jsonable({**sidecar, **out, "rows": res["rows"]}), indent=1, allow_nan=False,
+            default=str) + "\n")
         out["written"] = [str(d / n) for n in ("montecarlo.md", "montecarlo.json",
                                                "montecarlo.png")]
     out["table"] = table

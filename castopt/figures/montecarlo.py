@@ -110,8 +110,10 @@ def draw(result: dict[str, Any]) -> Any:
     b.set_ylim(0, 1.02)
     # above the axes, outside the bars
     b.legend(fontsize=8, ncol=k, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
-    fig.suptitle(f"Monte Carlo, {result['trials']} trials "
-                 f"(feasible fraction {100 * result.get('feasible_fraction', math.nan):.1f}%)")
+    feasible = result.get("feasible_fraction", math.nan)
+    feasible = (f"feasible fraction {100 * feasible:.1f}%" if feasible is not None
+                and math.isfinite(feasible) else "oracle not run: feasible fraction unknown")
+    fig.suptitle(f"Monte Carlo, {result['trials']} trials ({feasible})")
     fig.tight_layout()
     fig.castopt_facts = {"coinciding": [{"controllers": [x, y], "max_cdf_difference": g}
                                         for x, y, g in pairs]}
