@@ -35,16 +35,16 @@ DOUBLE_INTEGRATOR = """\
 from castopt.ocp import Ocp, Solution
 
 ocp = Ocp("double_integrator")
-x = ocp.state("x", 1.0)                     # x(0) = 1 m
-v = ocp.state("v", 0.0)                     # v(0) = 0 m/s
-u = ocp.control("u", -1.0, 1.0)             # |u| <= 1 m/s^2
+x = ocp.state("x", 1.0, unit="m")           # x(0) = 1 m
+v = ocp.state("v", 0.0, unit="m/s")         # v(0) = 0
+u = ocp.control("u", -1.0, 1.0, unit="m/s^2")  # |u| <= 1
 ocp.der(x, v)                               # x' = v
 ocp.der(v, u)                               # v' = u
 ocp.at_end(x == 0, v == 0)                  # at rest at the origin at tf
 ocp.minimize_time()
 sol = ocp.solve(N=40, refine=True)          # multiple shooting, then exact switching times
 print(sol.status, sol.tf, sol.switching_times())
-fig = sol.plot(units={"x": "m", "v": "m/s", "u": "m/s^2"})
+fig = sol.plot()                            # axes labelled with the declared units
 fig.savefig("double_integrator.png")
 sol.save("double_integrator.h5", problem=ocp.problem())
 stored = Solution.load("double_integrator.h5", expect=ocp.problem())
@@ -90,7 +90,9 @@ notebook("00_your_own_problem.ipynb", [
              "assert abs(sol.switching_times()['u'][0] - 1.0) < 1e-8\n"
              "assert stored.tf == sol.tf and stored.arcs == sol.arcs\n"
              "assert np.array_equal(stored.x, sol.x) and stored.status == sol.status\n"
-             "print([ax.get_ylabel() for ax in fig.axes if ax.get_visible()])"),
+             "labels = [ax.get_ylabel() for ax in fig.axes if ax.get_visible()]\n"
+             "print(labels)\n"
+             "assert labels == ['x [m]', 'v [m/s]', 'u [m/s^2]'] and stored.units == sol.units"),
     ("md", "## 2. Zermelo's navigation problem (CasADi functions, parameters)\n\n"
            "A boat at 1 m/s through the water crosses a current `c y` that flows along `x`; "
            "it steers its heading `u` to reach the target in minimum time. The functions "
