@@ -427,3 +427,16 @@ def test_json_output_is_the_result_with_its_own_keys(capsys):
     assert main(["simulate", "planar", "--json", "-q"]) == 0
     res = _strict(capsys.readouterr().out)
     assert {"miss", "caught", "t_throw", "flight_time", "end", "decisions_list"} <= res.keys()
+
+
+def test_the_readme_command_line_section_names_the_output_options():
+    """README "Command line" tells a user how to silence, raise and force the output."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    m = re.search(r"^### Command line\n(.*?)(?=^#)", readme, flags=re.S | re.M)
+    assert m, "README has no section 'Command line'"
+    section = m.group(1)
+    for words in ("--quiet", "-v", "--verbose", "--version", _progress.ENV + "=1",
+                  _progress.ENV + "=0", "make docs", "stderr"):
+        assert words in section, words
