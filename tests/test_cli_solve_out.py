@@ -139,3 +139,66 @@ def test_out_is_offered_by_every_solve_problem():
     for name in adapters():
         args = parser.parse_args(["solve", name, "--out", "D"])
         assert args.out == "D"
+
+
+ONE_CABLE = ["solve", "one_cable", "--v0", "0", "--xt", "0.5", "--method", "numeric", "-q"]
+
+
+def _the_set(out: Path, name: str = "one_cable") -> tuple[float, float, float]:
+    """(x0 of the JSON's result, x0 of the solution file, tf of the JSON's solution summary ==
+    the file's tf) of the files in ``out``; they must belong to one run."""
+    doc = _strict((out / f"{name}.json").read_text())
+    sol = Solution.load(out / f"{name}.h5", expect=doc["problem_digest"])
+    assert doc["solution"]["tf"] == sol.tf
+    return doc["result"]["x0"], float(sol.x[0, 0]), sol.tf
+
+
+def test_an_interrupted_write_leaves_the_previous_set(capsys, tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    out = tmp_path / "out"
+    assert main([*ONE_CABLE, "--x0", "1", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert _the_set(out)[:2] == (1.0, 1.0)
+
+    def dies_while_drawing(self, fname, **kwargs):
+        Path(fname).write_bytes(b"\x89PNG half a picture")
+        raise KeyboardInterrupt  # Ctrl-C in the middle of writing the plot
+
+    monkeypatch.setattr(Figure, "savefig", dies_while_drawing)
+    with pytest.raises(KeyboardInterrupt):
+        main([*ONE_CABLE, "--x0", "1.5", "--out", str(out)])
+    capsys.readouterr()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no part of the new run
+
+
+def test_a_run_that_solved_nothing_leaves_no_earlier_solution(capsys, tmp_path):
+    assert main([*ONE_CABLE, "--x0", "1", "--out", str(tmp_path)]) == 0
+    assert main([*ONE_CABLE, "--x0", "-1000", "--out", str(tmp_path)]) == 1  # beyond tf_max
+    capsys.readouterr()
+    assert {p.name for p in tmp_path.iterdir()} == {"one_cable.json"}
+    assert _strict((tmp_path / "one_cable.json").read_text())["solution"] is None
+
+
+def test_writers_of_one_folder_wait_for_each_other(tmp_path):
+    import argparse
+    import threading
+    import time
+
+    from castopt.commands.solve import folder_lock, write_outputs
+    from castopt.models.one_cable import OneCable
+
+    model = OneCable.from_file(load_problem_file("one_cable"))
+    sol = model.numeric(1.0, 0.0, 0.5).refined
+    args = argparse.Namespace(invocation=["solve", "one_cable"])
+    done = []
+    with folder_lock(tmp_path):  # another command is writing into the folder
+        writer = threading.Thread(target=lambda: done.append(write_outputs(
+            tmp_path, "one_cable", {"x0": 1.0}, sol, {"x": "m"}, "d" * 64, args)))
+        writer.start()
+        time.sleep(1.0)
+        assert writer.is_alive() and not done
+        assert not [p for p in tmp_path.iterdir() if not p.name.startswith(".")]
+    writer.join(30)
+    assert done and {p.name for p in tmp_path.iterdir()} == {"one_cable.h5", "one_cable.json",
+                                                            "one_cable.png"}

@@ -10,17 +10,29 @@ computed (:func:`out_dir`), and after the solve :func:`write_outputs` writes int
 ``<problem>.h5`` (the solution, :meth:`castopt.ocp.Solution.save`, with the problem file's
 digest), ``<problem>.json`` (the command's result, the solution summary and the command that
 made them) and ``<problem>.png`` (:meth:`castopt.ocp.Solution.plot`).
+
+The three files are one set: they are written under temporary names and renamed (the JSON
+last), while the command holds an exclusive lock of the folder itself (``flock(2)``, released by
+the kernel if the process dies), so two commands writing the same problem into the same folder
+at once leave the complete set of one of them, and a command interrupted while writing leaves
+the previous set (unless it dies within the microseconds of the three renames; and at most
+hidden ``.<problem>.*.part`` files), never a truncated file. A run
+that solved nothing removes the solution and plot of an earlier run, so the folder never pairs a
+JSON with another run's solution.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib
 import json
+import os
 import pkgutil
 import shlex
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -90,20 +102,52 @@ def write_outputs(folder: Path, name: str, result: dict[str, Any], solution: Any
     from castopt.cli import _to_jsonable
 
     words = getattr(args, "invocation", None) or sys.argv[1:]
+    final = {"solution": folder / f"{name}.h5", "plot": folder / f"{name}.png",
+             "json": folder / f"{name}.json"}
+    part = {key: folder / f".{path.name}.{os.getpid()}.part" for key, path in final.items()}
     written: dict[str, str] = {}
     doc: dict[str, Any] = {"command": " ".join(shlex.quote(w) for w in ["castopt", *words]),
                            "problem_digest": digest, "result": result}
-    if solution is not None:
-        solution = dataclasses.replace(solution, units={**solution.units, **units})
-        written["solution"] = str(solution.save(folder / f"{name}.h5", digest=digest))
-        fig = solution.plot()
-        fig.savefig(folder / f"{name}.png", dpi=120)
-        written["plot"] = str(folder / f"{name}.png")
-        doc["solution"] = solution.summary()
-    else:
-        doc["solution"] = None
-    written["json"] = str(folder / f"{name}.json")
-    doc["written"] = written
-    Path(written["json"]).write_text(json.dumps(_to_jsonable(doc), indent=2, allow_nan=False)
-                                     + "\n")
+    try:
+        with folder_lock(folder):
+            if solution is not None:
+                solution = dataclasses.replace(solution, units={**solution.units, **units})
+                solution.save(part["solution"], digest=digest)
+                fig = solution.plot()
+                fig.savefig(part["plot"], dpi=120, format="png")
+                written["solution"], written["plot"] = str(final["solution"]), str(final["plot"])
+                doc["solution"] = solution.summary()
+            else:
+                doc["solution"] = None
+            written["json"] = str(final["json"])
+            doc["written"] = written
+            part["json"].write_text(json.dumps(_to_jsonable(doc), indent=2, allow_nan=False)
+                                    + "\n")
+            for key in ("solution", "plot"):  # the set of this run: no file of an earlier one
+                if key in written:
+                    os.replace(part[key], final[key])
+                else:
+                    final[key].unlink(missing_ok=True)
+            os.replace(part["json"], final["json"])
+    finally:
+        for path in part.values():
+            path.unlink(missing_ok=True)
     return written
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock(2)`` of ``folder`` itself (waiting for another holder); the
+    kernel releases it when the process ends, however it ends. No lock where the platform has
+    no ``flock``."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
