@@ -241,6 +241,17 @@ def test_a_flipped_bit_in_an_attribute_is_detected(tmp_path):
     assert str(exc.value).startswith(f"{path}: ") and "damaged" in str(exc.value)
 
 
+def test_save_names_a_path_it_cannot_write(tmp_path):
+    sol = _synthetic()
+    with pytest.raises(ParameterError, match="is a folder") as exc:
+        sol.save(tmp_path)
+    assert str(exc.value).startswith(str(tmp_path))
+    with pytest.raises(ParameterError, match="does not exist") as exc:
+        sol.save(tmp_path / "missing" / "s.h5")
+    assert str(tmp_path / "missing") in str(exc.value)
+    assert list(tmp_path.iterdir()) == [] and not list(Path("/").glob(f".{tmp_path.name}.*"))
+
+
 def test_a_foreign_hdf5_file_names_the_format_field(tmp_path):
     path = tmp_path / "foreign.h5"
     with h5py.File(path, "w") as h:

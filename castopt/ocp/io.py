@@ -121,12 +121,23 @@ def write_solution(path: str | Path, solution: Solution, *, digest: str = "",
     -------
     Path
         ``path``.
+
+    Raises
+    ------
+    ParameterError
+        ``path`` is a folder, or its folder does not exist.
     """
     import h5py
 
     import castopt
 
     path = Path(path)
+    if path.is_dir():
+        raise ParameterError(str(path), "is a folder; expected the path of the solution file "
+                                        "to write (e.g. a name ending in .h5)")
+    if not path.parent.is_dir():
+        raise ParameterError(str(path), f"the folder {path.parent} does not exist; create it "
+                                        f"first")
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with h5py.File(tmp, "w", libver=LIBVER) as h:
