@@ -158,3 +158,36 @@ def test_a_function_with_two_outputs_is_named_at_build_time():
                               u_bounds=([-1.0], [1.0]), tf_bounds=(0.1, 10.0),
                               initial_state=ca.Function("x0", [], [ca.SX(0.5)]),
                               minimize_time=True)
+
+
+F_P = ca.Function("f", [x, u, ca.SX.sym("p", 1)], [ca.vertcat(x[1], u)])
+
+
+@pytest.mark.parametrize(("change", "field", "words"), [
+    (dict(parameters={"k": 0}), "parameters.k", "integer >= 1"),
+    (dict(parameters={"k": "1"}), "parameters.k", "integer >= 1"),
+    (dict(parameters={"k": 1.5}), "parameters.k", "integer >= 1"),
+    (dict(parameters={"k": -1}), "parameters.k", "integer >= 1"),
+    (dict(parameters={"k": True}), "parameters.k", "integer >= 1"),
+    (dict(states=("x", "x")), "x", "named more than once"),
+    (dict(controls=("x",)), "x", "named more than once"),
+    (dict(parameters={"u": 1}, phases=(Phase(F_P),)), "u", "named more than once"),
+    (dict(states=("x", "")), "states", "non-empty names"),
+    (dict(states="xv"), "states", "non-empty names"),
+    (dict(name=""), "name", "non-empty string"),
+    (dict(initial_state=["1", "0"]), "initial_state", "expected 2 numbers"),
+    (dict(initial_state=[True, False]), "initial_state", "expected 2 numbers"),
+    (dict(u_bounds=(["-1"], [1.0])), "u_bounds[0] (lower)", "expected numbers"),
+])
+def test_malformed_names_sizes_and_numbers_are_named(change, field, words):
+    with pytest.raises(ParameterError) as exc:
+        problem(**change)
+    assert str(exc.value).startswith(f"{field}: ") and words in str(exc.value), str(exc.value)
+
+
+@pytest.mark.parametrize("value", ["1.5", [None], True, {"a": 1}])
+def test_a_parameter_value_that_is_not_a_number_is_named(value):
+    pr = problem(parameters={"k": 1}, phases=(Phase(F_P),))
+    assert pr.parameter_vector({"k": 1.5}).tolist() == [1.5]
+    with pytest.raises(ParameterError, match=r"^k: expected numbers"):
+        pr.parameter_vector({"k": value})

@@ -33,15 +33,15 @@ import numpy as np
 
 from castopt.errors import ParameterError
 from castopt.ocp.integrators import as_sx_function
-from castopt.ocp.signatures import constant_or_function, normalise
+from castopt.ocp.signatures import constant_or_function, normalise, numbers
 
 XUSP = ("x", "u", "s", "p")
 XSP = ("x", "s", "p")
 
 
 def _bounds(name: str, lo: Sequence[float], hi: Sequence[float], n: int) -> tuple[np.ndarray, ...]:
-    lo_a = np.asarray(lo, dtype=float).reshape(-1)
-    hi_a = np.asarray(hi, dtype=float).reshape(-1)
+    lo_a = numbers(f"{name}[0] (lower)", lo)
+    hi_a = numbers(f"{name}[1] (upper)", hi)
     if lo_a.size != n or hi_a.size != n:
         raise ParameterError(name, f"expected {n} lower and upper bounds, "
                                    f"got {lo_a.size}, {hi_a.size}")
@@ -159,6 +159,7 @@ class OptimalControlProblem:
     units: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self._check_names()
         nx, nu = len(self.states), len(self.controls)
         object.__setattr__(self, "x_bounds", _bounds("x_bounds", *self.x_bounds, nx))
         object.__setattr__(self, "u_bounds", _bounds("u_bounds", *self.u_bounds, nu))
@@ -191,6 +192,34 @@ class OptimalControlProblem:
             if s.guess is not None and not (s.lower <= s.guess <= s.upper):
                 raise ParameterError(f"statics.{s.name}", f"guess {s.guess} outside "
                                                           f"[{s.lower}, {s.upper}]")
+
+    def _check_names(self) -> None:
+        """Names are non-empty strings, each used once among the states, controls, static
+        variables and parameters; parameter sizes are integers >= 1."""
+        if not isinstance(self.name, str) or not self.name:
+            raise ParameterError("name", f"expected a non-empty string, got {self.name!r}")
+        for field_name in ("states", "controls"):
+            names = getattr(self, field_name)
+            if isinstance(names, str) or not all(isinstance(n, str) and n for n in names):
+                raise ParameterError(field_name, f"expected a sequence of non-empty names, got "
+                                                 f"{names!r}")
+            object.__setattr__(self, field_name, tuple(names))
+        if not isinstance(self.parameters, dict):
+            raise ParameterError("parameters", f"expected a dict {{name: size}}, got "
+                                               f"{type(self.parameters).__name__}")
+        for key, size in self.parameters.items():
+            if not isinstance(key, str) or not key:
+                raise ParameterError("parameters", f"expected non-empty names, got {key!r}")
+            if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+                raise ParameterError(f"parameters.{key}", f"expected a size: an integer >= 1, "
+                                                          f"got {size!r}")
+        every = [*self.states, *self.controls, *(s.name for s in self.statics),
+                 *self.parameters]
+        twice = sorted({n for n in every if every.count(n) > 1})
+        if twice:
+            raise ParameterError(twice[0], f"named more than once among the states, controls, "
+                                           f"static variables and parameters of {self.name} "
+                                           f"({', '.join(twice)}); expected distinct names")
 
     def _check_units(self) -> None:
         """Units name a state, control, static variable, parameter or ``t``; they are strings."""
@@ -305,7 +334,7 @@ class OptimalControlProblem:
                                              f"{list(self.parameters)}")
         parts = []
         for key, size in self.parameters.items():
-            v = np.asarray(values[key], dtype=float).reshape(-1)
+            v = numbers(key, values[key])
             if v.size != size:
                 raise ParameterError(key, f"expected {size} value(s), got {v.size}")
             if not np.all(np.isfinite(v)):

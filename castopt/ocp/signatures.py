@@ -162,16 +162,29 @@ def _wrap(name: str, f: ca.Function, form: Sequence[str], inputs: Sequence[str],
                        [f.name_out(i) for i in range(f.n_out())])
 
 
+def numbers(name: str, value: Any) -> np.ndarray:
+    """``value`` as a flat float array; a ParameterError naming ``name`` unless every entry is
+    an integer or a float (a string such as ``"1.5"``, a bool or None is refused, not
+    converted)."""
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(name, f"expected numbers, got {value!r}") from exc
+    if raw.dtype.kind not in "iuf":
+        raise ParameterError(name, f"expected numbers, got {value!r}")
+    return raw.astype(float).reshape(-1)
+
+
 def constant_or_function(name: str, value: Any, inputs: Sequence[str], sizes: Sizes,
                          out_size: int) -> ca.Function:
     """A function of ``inputs`` from a constant array (e.g. a fixed initial state) or a function."""
     if isinstance(value, ca.Function) or callable(value):
         return normalise(name, value, inputs, sizes, out_size)
     try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
+        arr = numbers(name, value)
+    except ParameterError:
         raise ParameterError(name, f"expected {out_size} numbers, a casadi.Function of "
-                                   f"{_describe(inputs, sizes)} or of (), got {value!r}") from exc
+                                   f"{_describe(inputs, sizes)} or of (), got {value!r}") from None
     if arr.size != out_size:
         raise ParameterError(name, f"expected {out_size} value(s), got {arr.size}")
     if not np.all(np.isfinite(arr)):
