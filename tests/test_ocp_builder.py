@@ -400,3 +400,19 @@ def test_units_of_variables_parameters_and_free_starts():
 def test_a_unit_that_is_not_a_string_is_refused(call):
     with pytest.raises(ParameterError, match=r"\.unit|time_unit.*expected a string"):
         call(Ocp("o"))
+
+
+@pytest.mark.parametrize(("call", "field"), [
+    (lambda o: o.state(""), "name"),
+    (lambda o: o.state(3, 0.0), "name"),
+    (lambda o: o.control(None), "name"),
+    (lambda o: o.variable("  "), "name"),
+    (lambda o: o.parameter("k", 0), "parameter('k').size"),
+    (lambda o: o.parameter("k", "two"), "parameter('k').size"),
+    (lambda o: o.parameter("k", 1.0), "parameter('k').size"),
+])
+def test_a_bad_name_or_parameter_size_is_named(call, field):
+    with pytest.raises(ParameterError) as exc:
+        call(Ocp("o"))
+    assert str(exc.value).startswith(f"{field}: ")
+    assert Ocp("o").parameter("k", 2).numel() == 2

@@ -222,6 +222,9 @@ class Ocp:
 
     # ----------------------------------------------------------------- symbols
     def _new(self, name: str, unit: str | None = None) -> None:
+        if not isinstance(name, str) or not name.strip():
+            raise ParameterError("name", f"expected a non-empty string naming the symbol, got "
+                                         f"{name!r}")
         taken = {n for n, *_ in self._states} | {n for n, *_ in self._controls} | \
             {n for n, *_ in self._vars} | {n for n, _ in self._pars}
         if name in taken or name in ("t", "tf"):
@@ -288,6 +291,9 @@ class Ocp:
         """A parameter whose value is given to :meth:`solve` (``parameters={name: value}``),
         with an optional ``unit``."""
         unit = _unit(f"parameter('{name}')", unit)
+        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+            raise ParameterError(f"parameter('{name}').size", f"expected an integer >= 1, got "
+                                                              f"{size!r}")
         self._new(name, unit)
         sym = ca.SX.sym(name, size)
         self._pars.append((name, sym))
