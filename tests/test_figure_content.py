@@ -57,6 +57,26 @@ def test_montecarlo_keeps_coinciding_controllers_visible_and_the_legend_off_the_
     assert legend_box.y0 >= bars.get_window_extent(renderer).y1 - 1.0
 
 
+def test_cdf_gap_counts_misses_within_rel_as_equal():
+    a = np.array([1e-3, 9e-3, 1.03e-2, 1.6e-2])
+    b = a * np.array([1 + 1e-4, 1 - 1e-6, 1 - 1e-6, 1 + 1e-6])  # interleaved, not equal
+    assert montecarlo.cdf_gap(a, b) == pytest.approx(0.25)
+    assert montecarlo.cdf_gap(a, b, rel=0.01) == 0.0
+    assert montecarlo.cdf_gap(a, a * 1.5, rel=0.01) == montecarlo.cdf_gap(a, a * 1.5) == 0.5
+
+
+def test_montecarlo_names_a_coinciding_pair_of_a_few_trials():
+    """4 trials whose misses agree to 1e-4 (as in ``castopt montecarlo --trials 4``): the
+    variational and re-solve curves are drawn on top of each other and must be named."""
+    var = [1.7468e-05, 0.0089519759, 0.0103452570, 0.0159019611]
+    res = _mc_result({"impulse": [0.0035, 0.0057, 0.018, 0.038], "variational": var,
+                      "resolve": [1.7471e-05, 0.0089519733, 0.0103452418, 0.0159019976]})
+    fig = montecarlo.draw(res)
+    assert [c["controllers"] for c in fig.castopt_facts["coinciding"]] == \
+        [["variational", "resolve"]]
+    assert any("variational and resolve coincide" in t.get_text() for t in fig.axes[0].texts)
+
+
 def test_montecarlo_names_no_pair_when_the_controllers_differ():
     rng = np.random.default_rng(1)
     res = _mc_result({"impulse": list(rng.uniform(0.05, 0.3, 30)),

@@ -3,8 +3,10 @@
 
 Controllers whose results nearly coincide (the variational and the re-solve controller do, on
 most runs) stay distinguishable: every curve has its own line style and marker shape, the markers
-of different curves sit at different trials, and the pairs whose CDFs differ by less than
-:data:`COINCIDE` are named below the curves with their largest difference.
+of different curves sit at different trials (when there are more trials than curves), and the
+pairs whose CDFs as drawn differ by at most :data:`COINCIDE` (misses within :data:`DRAWN_REL` of
+each other counted equal, so that a few trials suffice) are named below the curves with their
+largest difference.
 """
 
 from __future__ import annotations
@@ -16,6 +18,10 @@ import numpy as np
 
 #: Largest CDF difference (fraction of trials) at which two controllers are named as coinciding.
 COINCIDE = 0.02
+#: Misses closer than this fraction of each other count as equal when comparing drawn CDFs: on
+#: the figure's log axis 1 % is a small fraction of a tick interval, so two curves whose trials
+#: differ by less are drawn on top of each other whatever the number of trials.
+DRAWN_REL = 0.01
 
 _STYLES = ("-", "--", "-.", ":")
 _MARKERS = ("o", "s", "^", "D", "v", "P")
@@ -28,24 +34,34 @@ def _misses(result: dict[str, Any], name: str) -> np.ndarray:
                     and math.isfinite(r["miss"])])
 
 
-def cdf_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest difference of the empirical CDFs of two samples (fraction of trials)."""
+def cdf_gap(a: np.ndarray, b: np.ndarray, rel: float = 0.0) -> float:
+    """Largest difference of the empirical CDFs of two samples (fraction of trials).
+
+    With ``rel > 0``, values within a factor ``1 + rel`` of each other count as equal: the
+    largest of ``F_a(x) - F_b(x (1 + rel))`` and ``F_b(x) - F_a(x (1 + rel))`` over ``x`` (for
+    positive samples), so two samples whose sorted values pair up within ``rel`` have gap 0.
+    """
     if a.size == 0 or b.size == 0:
         return math.nan
     x = np.union1d(a, b)
     fa = np.searchsorted(a, x, side="right") / a.size
     fb = np.searchsorted(b, x, side="right") / b.size
-    return float(np.max(np.abs(fa - fb)))
+    if rel == 0.0:
+        return float(np.max(np.abs(fa - fb)))
+    fa_up = np.searchsorted(a, x * (1.0 + rel), side="right") / a.size
+    fb_up = np.searchsorted(b, x * (1.0 + rel), side="right") / b.size
+    return float(max(0.0, np.max(fa - fb_up), np.max(fb - fa_up)))
 
 
 def coinciding(result: dict[str, Any], tol: float = COINCIDE) -> list[tuple[str, str, float]]:
-    """Pairs of controllers whose miss CDFs differ by at most ``tol``, with that difference."""
+    """Pairs of controllers whose miss CDFs, as drawn (below 1 mm at 1 mm; misses within
+    :data:`DRAWN_REL` of each other equal), differ by at most ``tol``, with that difference."""
     names = list(result["summary"])
-    misses = {n: _misses(result, n) for n in names}
+    misses = {n: np.maximum(_misses(result, n), 1e-3) for n in names}  # as drawn
     out = []
     for i, a in enumerate(names):
         for b in names[i + 1:]:
-            gap = cdf_gap(misses[a], misses[b])
+            gap = cdf_gap(misses[a], misses[b], DRAWN_REL)
             if math.isfinite(gap) and gap <= tol:
                 out.append((a, b, gap))
     return out
@@ -86,8 +102,8 @@ def draw(result: dict[str, Any]) -> Any:
     a.text(1e3 * cr, 0.02, " catch radius", fontsize=7)
     pairs = coinciding(result)
     if pairs:
-        note = "; ".join(f"{x} and {y} coincide (CDFs differ by at most {100 * g:.1f} % of "
-                         "trials)" for x, y, g in pairs)
+        note = "; ".join(f"{x} and {y} coincide (misses equal within {100 * DRAWN_REL:g} %: "
+                         f"CDFs differ by at most {100 * g:.1f} % of trials)" for x, y, g in pairs)
         a.text(0.5, -0.2, note, transform=a.transAxes, ha="center", va="top", fontsize=7)
     a.set_xscale("log")
     a.set_xlabel("miss distance [mm] (below 1 mm drawn at 1 mm)")
