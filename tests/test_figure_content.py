@@ -142,3 +142,23 @@ def test_fig9_marks_the_paper_angle_in_castopts_conventions():
     assert paper_angle_here(-w) == pytest.approx(5 * np.pi / 4)  # the printed throw state
     # the mirror tf(phi; -w) = tf(pi - phi; w) maps one onto the other
     assert (paper_angle_here(w) + paper_angle_here(-w)) % (2 * np.pi) == pytest.approx(np.pi)
+
+
+def test_montecarlo_draws_no_bar_for_a_group_without_trials():
+    res = _mc_result({"impulse": [0.01, 0.02], "predictive": [0.005, 0.03]})
+    for e in res["summary"].values():  # no oracle: no feasible trials
+        e["groups"]["feasible"] = {"rate": 0.0, "n": 0, "caught": 0, "ci95": [0.0, 1.0]}
+    bars = montecarlo.draw(res).axes[1]
+    ticks = [t.get_text() for t in bars.get_xticklabels()]
+    assert ticks[-1] == "feasible\n(n = 0)" and ticks[0] == "static\n(n = 10)"
+    x_feasible = bars.get_xticks()[-1]
+    near = [p for p in bars.patches if abs(p.get_x() + p.get_width() / 2 - x_feasible) < 0.45]
+    assert near and all(not np.isfinite(p.get_height()) for p in near)  # no bar drawn
+    for line in bars.lines:  # and no error bar (a 0-100 % interval of nothing)
+        xs, ys = line.get_xdata(), line.get_ydata()
+        assert not any(abs(x - x_feasible) < 0.45 and np.isfinite(y)
+                       for x, y in zip(xs, ys, strict=True))
+    segments = [seg for c in bars.collections for seg in c.get_segments()]
+    assert segments and not [seg for seg in segments
+                             if len(seg) and abs(seg[0][0] - x_feasible) < 0.45
+                             and np.isfinite(seg).all()]

@@ -115,13 +115,16 @@ def draw(result: dict[str, Any]) -> Any:
     for i, (name, e) in enumerate(s.items()):
         xs = np.arange(len(labels)) + i * w
         g = e["groups"]
-        r = np.array([g[key]["rate"] if g[key]["n"] else 0.0 for key in labels])
+        # a group without trials (e.g. "feasible" without the oracle) has no rate: no bar
+        r = np.array([g[key]["rate"] if g[key]["n"] else math.nan for key in labels])
         lo = np.array([g[key]["ci95"][0] for key in labels])
         hi = np.array([g[key]["ci95"][1] for key in labels])
         err = np.vstack([np.maximum(0.0, r - lo), np.maximum(0.0, hi - r)])
         b.bar(xs, r, w, yerr=err, capsize=3, color=_COLOURS[i % len(_COLOURS)],
               hatch=("", "//", "..", "xx", "\\\\", "++")[i % 6], edgecolor="white", label=name)
-    b.set_xticks(np.arange(len(labels)) + 0.4 - w / 2, labels)
+    first = next(iter(s.values()))["groups"] if s else {}
+    ticks = [f"{key}\n(n = {first[key]['n']})" if key in first else key for key in labels]
+    b.set_xticks(np.arange(len(labels)) + 0.4 - w / 2, ticks)
     b.set_ylabel("success rate (95% Wilson CI)")
     b.set_ylim(0, 1.02)
     # above the axes, outside the bars
