@@ -63,3 +63,25 @@ def test_a_claim_that_cannot_be_evaluated_fails_the_run(tmp_path, no_figures, mo
     code = main(["reproduce", "--out", str(tmp_path / "cli")])
     err = capsys.readouterr().err
     assert code == 1 and "claims not evaluated" in err
+
+
+def _measures_nan(quick: bool = False) -> Claim:
+    """A claim whose measurement holds non-finite numbers (a rate of an empty group)."""
+    import math
+
+    import numpy as np
+
+    return Claim("n", "paper n", "ours n", True, "measured",
+                 {"rate": math.nan, "spread": np.float64(math.inf), "ok": [1.0, math.nan]})
+
+
+def test_summary_json_is_strict_json(tmp_path, no_figures, monkeypatch):
+    monkeypatch.setattr(claims_module, "CLAIMS", [_measures_nan])
+    run_module.run(tmp_path)
+
+    def refuse(token: str) -> None:
+        raise AssertionError(f"non-strict JSON token {token} in summary.json")
+
+    doc = json.loads((tmp_path / "summary.json").read_text(), parse_constant=refuse)
+    text = json.dumps(doc)
+    assert '"rate": null' in text and '"spread": null' in text and "[1.0, null]" in text

@@ -94,6 +94,26 @@ def _figure_names() -> list[str]:
     return available()
 
 
+def strict(obj: Any) -> Any:
+    """``obj`` with every non-finite float (and NumPy scalar or array) made JSON-strict:
+    NaN and infinities become None (``null``), as in the command line's ``--json``."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): strict(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict(obj.tolist())
+    if isinstance(obj, np.generic):
+        return strict(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
 def run(out: str | Path = "out", quick: bool = False,
         progress: Callable[[str], None] | None = None,
         command: str | None = None) -> ReproductionReport:
@@ -145,5 +165,6 @@ def run(out: str | Path = "out", quick: bool = False,
     report = ReproductionReport(str(out), quick, results, figures,
                                 time.perf_counter() - t_start, command)
     (out / "REPORT.md").write_text(_markdown(report))
-    (out / "summary.json").write_text(json.dumps(report.summary(), indent=2, default=str) + "\n")
+    (out / "summary.json").write_text(json.dumps(strict(report.summary()), indent=2,
+                                                 allow_nan=False, default=str) + "\n")
     return report
