@@ -26,6 +26,10 @@ computation that did not succeed (a solve, a check, a run). Every non-zero exit 
 reason on stderr; the JSON result, when there is one, stays on stdout. Any other exception is an
 internal error (exit 1, one line; the traceback with ``CASTOPT_DEBUG=1``).
 
+Ctrl-C (SIGINT) ends a command with one line on stderr and exit code 130 (128 + SIGINT), not a
+traceback; ``castopt solve --out`` then leaves the folder's previous files (see
+:mod:`castopt.commands.solve`).
+
 When the reader of the output goes away (``castopt simulate planar | head``), the command ends
 quietly the conventional way: the rest of its output goes to ``/dev/null`` and the exit code is
 141 (128 + SIGPIPE, the status a shell reports for a program that SIGPIPE ended, so a pipeline
@@ -235,6 +239,8 @@ def _run(args: argparse.Namespace) -> tuple[Any, int, str | None]:
 
 #: Exit code when the reader of the output went away: 128 + SIGPIPE (13), see the module notes.
 EXIT_BROKEN_PIPE = 141
+#: Exit code of a command interrupted by Ctrl-C (SIGINT): 128 + SIGINT (2), as a shell reports.
+EXIT_INTERRUPTED = 130
 
 
 def _reader_gone(stream: Any) -> bool:
@@ -319,6 +325,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         why = exc.strerror or str(exc)
         _say(f"castopt: error: {where + ': ' if where else ''}{why}", error)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: one line, not the traceback of wherever it struck
+        _say("castopt: interrupted (Ctrl-C)", error)
+        return EXIT_INTERRUPTED
     except Exception as exc:  # the safety net of the command line
         msg = " ".join(str(exc).split())
         _say(f"castopt: internal error: {type(exc).__name__}: {msg}", error)

@@ -251,6 +251,17 @@ def test_safety_net_oserror_and_internal_error(capsys, monkeypatch):
     assert "Traceback" in capsys.readouterr().err
 
 
+def test_ctrl_c_ends_with_one_line_and_exit_130(capsys, monkeypatch):
+    import castopt.commands.lut as lut_cmd
+
+    def interrupted(_args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(lut_cmd, "run_info", interrupted)
+    code, out, err = run(capsys, ["lut", "info", str(TABLE)])
+    assert code == 130 and out == "" and err == "castopt: interrupted (Ctrl-C)\n"
+
+
 # 6. out-of-range simulate options; the catch radius applies on every path ---------------------
 
 @pytest.mark.parametrize("argv, option", [

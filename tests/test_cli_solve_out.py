@@ -166,9 +166,8 @@ def test_an_interrupted_write_leaves_the_previous_set(capsys, tmp_path, monkeypa
         raise KeyboardInterrupt  # Ctrl-C in the middle of writing the plot
 
     monkeypatch.setattr(Figure, "savefig", dies_while_drawing)
-    with pytest.raises(KeyboardInterrupt):
-        main([*ONE_CABLE, "--x0", "1.5", "--out", str(out)])
-    capsys.readouterr()
+    assert main([*ONE_CABLE, "--x0", "1.5", "--out", str(out)]) == 130
+    assert capsys.readouterr().err == "castopt: interrupted (Ctrl-C)\n"
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no part of the new run
 
 
