@@ -258,7 +258,10 @@ def test_ctrl_c_ends_with_one_line_and_exit_130(capsys, monkeypatch):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(lut_cmd, "run_info", interrupted)
-    code, out, err = run(capsys, ["lut", "info", str(TABLE)])
+    try:
+        code, out, err = run(capsys, ["lut", "info", str(TABLE)])
+    except KeyboardInterrupt:  # escaping main would also end the test session
+        pytest.fail("KeyboardInterrupt escaped main()")
     assert code == 130 and out == "" and err == "castopt: interrupted (Ctrl-C)\n"
 
 

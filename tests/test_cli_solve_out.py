@@ -166,7 +166,10 @@ def test_an_interrupted_write_leaves_the_previous_set(capsys, tmp_path, monkeypa
         raise KeyboardInterrupt  # Ctrl-C in the middle of writing the plot
 
     monkeypatch.setattr(Figure, "savefig", dies_while_drawing)
-    assert main([*ONE_CABLE, "--x0", "1.5", "--out", str(out)]) == 130
+    try:
+        assert main([*ONE_CABLE, "--x0", "1.5", "--out", str(out)]) == 130
+    except KeyboardInterrupt:  # escaping main would also end the test session
+        pytest.fail("KeyboardInterrupt escaped main()")
     assert capsys.readouterr().err == "castopt: interrupted (Ctrl-C)\n"
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no part of the new run
 
