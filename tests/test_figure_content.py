@@ -57,6 +57,26 @@ def test_montecarlo_keeps_coinciding_controllers_visible_and_the_legend_off_the_
     assert legend_box.y0 >= bars.get_window_extent(renderer).y1 - 1.0
 
 
+def test_cdf_gap_counts_misses_within_rel_as_equal():
+    a = np.array([1e-3, 9e-3, 1.03e-2, 1.6e-2])
+    b = a * np.array([1 + 1e-4, 1 - 1e-6, 1 - 1e-6, 1 + 1e-6])  # interleaved, not equal
+    assert montecarlo.cdf_gap(a, b) == pytest.approx(0.25)
+    assert montecarlo.cdf_gap(a, b, rel=0.01) == 0.0
+    assert montecarlo.cdf_gap(a, a * 1.5, rel=0.01) == montecarlo.cdf_gap(a, a * 1.5) == 0.5
+
+
+def test_montecarlo_names_a_coinciding_pair_of_a_few_trials():
+    """4 trials whose misses agree to 1e-4 (as in ``castopt montecarlo --trials 4``): the
+    variational and re-solve curves are drawn on top of each other and must be named."""
+    var = [1.7468e-05, 0.0089519759, 0.0103452570, 0.0159019611]
+    res = _mc_result({"impulse": [0.0035, 0.0057, 0.018, 0.038], "variational": var,
+                      "resolve": [1.7471e-05, 0.0089519733, 0.0103452418, 0.0159019976]})
+    fig = montecarlo.draw(res)
+    assert [c["controllers"] for c in fig.castopt_facts["coinciding"]] == \
+        [["variational", "resolve"]]
+    assert any("variational and resolve coincide" in t.get_text() for t in fig.axes[0].texts)
+
+
 def test_montecarlo_names_no_pair_when_the_controllers_differ():
     rng = np.random.default_rng(1)
     res = _mc_result({"impulse": list(rng.uniform(0.05, 0.3, 30)),
@@ -122,3 +142,23 @@ def test_fig9_marks_the_paper_angle_in_castopts_conventions():
     assert paper_angle_here(-w) == pytest.approx(5 * np.pi / 4)  # the printed throw state
     # the mirror tf(phi; -w) = tf(pi - phi; w) maps one onto the other
     assert (paper_angle_here(w) + paper_angle_here(-w)) % (2 * np.pi) == pytest.approx(np.pi)
+
+
+def test_montecarlo_draws_no_bar_for_a_group_without_trials():
+    res = _mc_result({"impulse": [0.01, 0.02], "predictive": [0.005, 0.03]})
+    for e in res["summary"].values():  # no oracle: no feasible trials
+        e["groups"]["feasible"] = {"rate": 0.0, "n": 0, "caught": 0, "ci95": [0.0, 1.0]}
+    bars = montecarlo.draw(res).axes[1]
+    ticks = [t.get_text() for t in bars.get_xticklabels()]
+    assert ticks[-1] == "feasible\n(n = 0)" and ticks[0] == "static\n(n = 10)"
+    x_feasible = bars.get_xticks()[-1]
+    near = [p for p in bars.patches if abs(p.get_x() + p.get_width() / 2 - x_feasible) < 0.45]
+    assert near and all(not np.isfinite(p.get_height()) for p in near)  # no bar drawn
+    for line in bars.lines:  # and no error bar (a 0-100 % interval of nothing)
+        xs, ys = line.get_xdata(), line.get_ydata()
+        assert not any(abs(x - x_feasible) < 0.45 and np.isfinite(y)
+                       for x, y in zip(xs, ys, strict=True))
+    segments = [seg for c in bars.collections for seg in c.get_segments()]
+    assert segments and not [seg for seg in segments
+                             if len(seg) and abs(seg[0][0] - x_feasible) < 0.45
+                             and np.isfinite(seg).all()]
