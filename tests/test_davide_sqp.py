@@ -167,3 +167,57 @@ def test_a_table_of_another_robot_is_refused(table):
     other = DavideMinTime(DavideGeometry(m=2.0))
     with pytest.raises(TableError, match="another robot"):
         check_compatible(table, other)
+
+
+def _kernel_solve(solver, z0, goal, max_iter=60):
+    """``sqp_solve`` on the grid program of ``solver`` (angle fixed at ALPHA)."""
+    from castopt.core.davide_sqp import sqp_solve
+
+    g, prog = solver.geom, solver.sqp.grid_program(False)
+    return sqp_solve(np.asarray(z0, dtype=float), prog.lo, prog.hi, np.asarray(goal, float),
+                     prog.dur_var, prog.dur_w, prog.u_var, prog.u_fix, prog.substeps,
+                     prog.substeps_h, prog.alpha_var, ALPHA, g.b, g.r, g.omega0, g.m, g.g,
+                     np.zeros(6), False, 1e-4, 1e-11, 1e-10, 1e-9, max_iter)
+
+
+def test_a_non_finite_goal_or_start_is_never_converged(solvers):
+    from castopt.core.davide_sqp import SQP_NOT_FINITE
+
+    sqp, _, first = solvers
+    z = np.r_[first.u.ravel(), first.tf]
+    # the start is the optimum of TARGETS[0]: only the NaN in the goal is wrong
+    for k in range(6):
+        goal = np.r_[TARGETS[0], 0.0, 0.0, 0.0]
+        goal[k] = np.nan
+        out = _kernel_solve(sqp, z, goal)
+        assert out[3] == SQP_NOT_FINITE and not math.isfinite(out[5]), k
+    bad = z.copy()
+    bad[7] = np.nan
+    out = _kernel_solve(sqp, bad, np.r_[TARGETS[0], 0.0, 0.0, 0.0])
+    assert out[3] == SQP_NOT_FINITE
+
+
+@pytest.mark.parametrize("field,kwargs", [
+    ("target", {"target": np.array([1.6, 0.0, np.nan])}),
+    ("target", {"target": np.array([1.6, 0.0])}),
+    ("u", {"u": "nan"}),
+    ("tf", {"tf": math.inf}),
+    ("alpha0", {"alpha0": math.nan}),
+    ("x0", {"x0": np.zeros(3)}),
+    ("x0", {"x0": np.full(6, np.nan)}),
+])
+def test_solve_grid_refuses_bad_input_naming_the_field(solvers, field, kwargs):
+    from castopt.errors import ParameterError
+
+    sqp, _, first = solvers
+    args = {"target": TARGETS[0], "u": first.u, "tf": first.tf, "alpha0": ALPHA}
+    args.update(kwargs)
+    if isinstance(args["u"], str):
+        args["u"] = first.u.copy()
+        args["u"][3, 1] = np.nan
+    x0 = args.pop("x0", None)
+    if x0 is not None:
+        args["u"] = first.u[10:]
+    with pytest.raises(ParameterError, match=field):
+        sqp.sqp.solve_grid(args["target"], args["u"], args["tf"], args["alpha0"], x0=x0)
+

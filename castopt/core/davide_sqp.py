@@ -472,11 +472,21 @@ def sqp_solve(z0: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal: np.ndarray,
         xe = program_end(z, dur_var, dur_w, u_var, u_fix, substeps, alpha_var, alpha_fix,
                          b, r, omega0, m, g, x0_in, use_x0, J, True)
         evals += 1
+        # ``max`` would drop a NaN (``max(0.0, nan)`` is 0.0): a NaN goal or state would pass
+        # as on the goal; every value of the end state and its Jacobian is tested instead
         defect = 0.0
+        finite = True
         for a in range(6):
             c[a] = xe[a] - goal[a]
-            defect = max(defect, abs(c[a]))
-        if not math.isfinite(defect):
+            if not math.isfinite(c[a]):
+                finite = False
+            elif abs(c[a]) > defect:
+                defect = abs(c[a])
+            for j in range(n):
+                if not math.isfinite(J[a, j]):
+                    finite = False
+        if not finite:
+            defect = math.inf
             status = SQP_NOT_FINITE
             break
         free = np.flatnonzero(ws == FREE)

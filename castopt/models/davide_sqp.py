@@ -159,6 +159,30 @@ class DavideSQP:
                        np.full(K, min(int(hs), int(steps_per_arc)), dtype=np.int64), alpha_var,
                        lo, hi)
 
+    @staticmethod
+    def _inputs(target: np.ndarray, alpha0: float, x0: np.ndarray | None,
+                **starts: np.ndarray | float) -> tuple[np.ndarray, np.ndarray | None]:
+        """The target (3,) and the measured state (6,) or None, checked with the start values;
+        :class:`ParameterError` naming the field otherwise (the kernel reads exactly 3 and 6
+        values, and a non-finite one would only come back as a failed solve)."""
+        t = np.asarray(target, dtype=float)
+        if t.shape != (3,) or not np.all(np.isfinite(t)):
+            raise ParameterError("target", f"expected 3 finite coordinates [m], got {target!r}")
+        if not math.isfinite(float(alpha0)):
+            raise ParameterError("alpha0", f"expected a finite throwing angle [rad], got "
+                                           f"{alpha0!r}")
+        for name, v in starts.items():
+            if not np.all(np.isfinite(np.asarray(v, dtype=float))):
+                raise ParameterError(name, "the warm start must be finite, got non-finite "
+                                           "values")
+        if x0 is None:
+            return t, None
+        x = np.asarray(x0, dtype=float)
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            raise ParameterError("x0", f"expected a finite state (x, y, z, vx, vy, vz) of 6 "
+                                       f"values, got shape {x.shape}: {x0!r}")
+        return t, x
+
     def _run(self, prog: Program, z0: np.ndarray, alpha_fix: float, target: np.ndarray,
              x0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, float,
                                              float]:
@@ -221,6 +245,7 @@ class DavideSQP:
         variables, working set and end-state multipliers.
         """
         u = np.asarray(u, dtype=float)
+        target, x0 = self._inputs(target, alpha0, x0, u=u, tf=tf)
         n = self.N if x0 is None else (u.shape[0] if u.ndim == 2 else -1)
         if u.shape != (n, 3) or n < 1:
             raise ParameterError("u", f"expected shape ({self.N if x0 is None else 'n'}, 3), "
@@ -251,6 +276,7 @@ class DavideSQP:
         if len(durations) != len(levels):
             raise ParameterError("durations", f"expected {len(levels)} arc durations, got "
                                               f"{len(durations)}")
+        target, x0 = self._inputs(target, alpha0, x0, levels=levels, durations=durations)
         prog = self.arc_program(levels, steps_per_arc, free_alpha)
         z0 = durations if not free_alpha else np.r_[durations, float(alpha0)]
         z, lam, ws, status, it, defect, dt = self._run(prog, z0, alpha0, target, x0)
