@@ -221,3 +221,69 @@ def test_solve_grid_refuses_bad_input_naming_the_field(solvers, field, kwargs):
     with pytest.raises(ParameterError, match=field):
         sqp.sqp.solve_grid(args["target"], args["u"], args["tf"], args["alpha0"], x0=x0)
 
+
+def test_a_target_on_the_domain_boundary_is_seeded_from_the_table(table, monkeypatch):
+    # distance 1.0 (and height 0.5) written with cos/sin: hypot rounds just below 1.0 at this
+    # bearing, which is still the table's edge, not outside it
+    d = DavideMinTime.from_file(load_problem_file("davide_3d"))
+    monkeypatch.setattr(d, "optimise", lambda target: pytest.fail("full search ran"))
+    beta = -2.701769682087222
+    assert math.hypot(math.cos(beta), math.sin(beta)) < 1.0
+    out = optimum_from_table(d, table, np.array([math.cos(beta), math.sin(beta),
+                                                 0.5 + 1e-15]))
+    assert out.source == "table" and out.result.success
+    edge = optimum_from_table(d, table, np.array([1.0, 0.0, 0.5]))
+    assert abs(out.result.tf - edge.result.tf) < 1e-9
+
+
+def test_just_outside_the_domain_names_the_value_with_its_digits(table, monkeypatch):
+    d = DavideMinTime.from_file(load_problem_file("davide_3d"))
+    monkeypatch.setattr(d, "optimise", lambda target: None)
+    out = optimum_from_table(d, table, np.array([2.0 + 1e-7, 0.0, 0.0]))
+    assert out.source == "global_search"
+    assert "distance = 2.0000001 m not in [1, 2]" in out.reason
+
+
+def test_a_seed_the_sqp_cannot_solve_is_solved_by_ipopt_from_the_entry_and_said(table,
+                                                                              monkeypatch):
+    from castopt.models.davide_sqp import DavideSQP, SQPSettings
+
+    d = DavideMinTime.from_file(load_problem_file("davide_3d"))
+    monkeypatch.setattr(d, "optimise", lambda target: pytest.fail("full search ran"))
+    # grid solves by an SQP that cannot converge (the refinement's stays the normal one)
+    tight = DavideSQP(d.geom, settings=SQPSettings(max_iter=1, stage_iter=1, stage_step=10.0))
+    monkeypatch.setattr(d.sqp, "solve_grid", tight.solve_grid)
+    beta = 0.7
+    target = np.array([1.53 * math.cos(beta), 1.53 * math.sin(beta), 0.05])
+    out = optimum_from_table(d, table, target)
+    assert out.source == "table" and out.result.success
+    grid = out.result.grid
+    assert grid.method.startswith("multiple_shooting")
+    assert "active-set SQP: iteration limit" in grid.message and "IPOPT" in grid.message
+    assert out.seeds[0]["method"] == grid.method and out.seeds[0]["message"] == grid.message
+    u = np.asarray(grid.u)
+    assert np.all(u >= 0.0) and np.all(u <= d.geom.u_max)
+
+
+def test_method_ipopt_seeds_from_the_table_with_ipopt_only(table, monkeypatch):
+    pf = load_problem_file("davide_3d", overrides={"solver.method": "ipopt"})
+    d = DavideMinTime.from_file(pf)
+    monkeypatch.setattr(d.sqp, "solve_grid", lambda *a, **k: pytest.fail("SQP ran"))
+    monkeypatch.setattr(d.sqp, "solve_arcs", lambda *a, **k: pytest.fail("SQP ran"))
+    monkeypatch.setattr(d, "optimise", lambda target: pytest.fail("full search ran"))
+    out = optimum_from_table(d, table, np.array([0.0, 1.5, 0.0]))
+    assert out.source == "table"
+    assert out.result.grid.success and out.result.grid.method.startswith("multiple_shooting")
+    ref = optimum_from_table(DavideMinTime.from_file(load_problem_file("davide_3d")), table,
+                             np.array([0.0, 1.5, 0.0]))
+    assert abs(out.result.grid.tf - ref.result.grid.tf) < 1e-7
+
+
+def test_an_out_of_reach_target_in_the_domain_is_refused_without_solving(table, monkeypatch):
+    pf = load_problem_file("davide_3d", overrides={"solver.tf_max": 0.05})
+    d = DavideMinTime.from_file(pf)
+    for obj, name in ((d.sqp, "solve_grid"), (d, "solve_free"), (d, "sweep")):
+        monkeypatch.setattr(obj, name, lambda *a, **k: pytest.fail("a solve ran"))
+    out = optimum_from_table(d, table, np.array([1.5, 0.0, 0.0]))
+    assert out.result.status.value == "unreachable"
+    assert "out of reach" in out.reason and "stopping the throw speed" in out.reason
