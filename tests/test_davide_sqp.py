@@ -287,3 +287,31 @@ def test_an_out_of_reach_target_in_the_domain_is_refused_without_solving(table, 
     out = optimum_from_table(d, table, np.array([1.5, 0.0, 0.0]))
     assert out.result.status.value == "unreachable"
     assert "out of reach" in out.reason and "stopping the throw speed" in out.reason
+
+
+def test_cli_json_reports_the_ipopt_fallback_of_the_grid_solve(capsys, monkeypatch):
+    import json
+
+    from castopt.cli import main
+    from castopt.models.davide_sqp import DavideSQP, SQPSettings
+
+    grid_solve = DavideSQP.solve_grid
+
+    def cannot_converge(self, *args, **kwargs):
+        keep = self.settings
+        self.settings = SQPSettings(max_iter=1, stage_iter=1, stage_step=10.0)
+        try:
+            return grid_solve(self, *args, **kwargs)
+        finally:
+            self.settings = keep
+
+    monkeypatch.setattr(DavideSQP, "solve_grid", cannot_converge)
+    beta = 0.7
+    target = [1.53 * math.cos(beta), 1.53 * math.sin(beta), 0.05]
+    code = main(["solve", "davide_3d", "-q", "--json", "--target", *map(str, target)])
+    res = json.loads(capsys.readouterr().out)
+    assert code == 0 and res["status"] == "success" and res["global_method"] == "table"
+    assert res["grid_method"].startswith("multiple_shooting")
+    assert "active-set SQP: iteration limit" in res["grid_message"]
+    assert "solved by IPOPT" in res["grid_message"]
+    assert res["refinement_method"].startswith("active_set_sqp")

@@ -139,6 +139,12 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     out: dict[str, Any] = {"problem": pf.name, "digest": pf.digest(), "target": target.tolist(),
                            "throw_angle_mode": mode, "model": pf.values["model"]}
     out.update(res.summary())
+    # which solver produced the grid solution and the refinement, and their notes (an IPOPT
+    # fallback after the SQP did not converge, arcs inserted, a refinement that fell back to
+    # castopt.ocp's): a success does not hide how it was reached
+    for key, sol in (("grid", res.grid), ("refinement", res.refined)):
+        out[f"{key}_method"] = None if sol is None else sol.method
+        out[f"{key}_message"] = None if sol is None else sol.message
     out["solve_time_s"] = solve_time
     if not fixed:
         out["global_method"] = "table" if seeded is not None and seeded.source == "table" \
@@ -192,6 +198,10 @@ def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
             v for k, v in r["model"].items()}
         out["grid solution tf [s]"] = r["grid_tf"]
         out["grid solution status"] = r["grid_status"]
+        for key in ("grid", "refinement"):
+            if r.get(f"{key}_method"):
+                out[f"{key} solved by"] = r[f"{key}_method"] + (
+                    f" ({r[f'{key}_message']})" if r.get(f"{key}_message") else "")
         out["end-state error of the re-integration [m, m/s]"] = r["defect"]
         if arcs:
             out["arcs"] = Table(("u [N]", "from [s]", "to [s]"),
