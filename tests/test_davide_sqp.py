@@ -315,3 +315,18 @@ def test_cli_json_reports_the_ipopt_fallback_of_the_grid_solve(capsys, monkeypat
     assert "active-set SQP: iteration limit" in res["grid_message"]
     assert "solved by IPOPT" in res["grid_message"]
     assert res["refinement_method"].startswith("active_set_sqp")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--table", "lut/davide.h5", "--no-table"], "not allowed with argument"),
+    (["--table", "lut/davide.h5", "--throw-angle", "5.4"], "--table"),
+])
+def test_cli_refuses_a_table_it_would_not_use(capsys, argv, words):
+    from castopt.cli import main
+
+    try:
+        code = main(["solve", "davide_3d", "-q", "--json", *argv])
+    except SystemExit as exc:  # argparse's usage error
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and words in err

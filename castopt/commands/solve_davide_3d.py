@@ -31,10 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="optimise alpha0 globally (default when no angle is given): seeded "
                             "from the DAVIDE table where the target is in its domain, else the "
                             "full global search")
-    parser.add_argument("--table", default=None, metavar="PATH",
-                        help="DAVIDE table seeding the global optimum (default: lut/davide.h5)")
-    parser.add_argument("--no-table", action="store_true",
-                        help="always run the full global search (sweep, local solves)")
+    seed = parser.add_mutually_exclusive_group()
+    seed.add_argument("--table", default=None, metavar="PATH",
+                      help="DAVIDE table seeding the global optimum (default: lut/davide.h5; "
+                           "not with --throw-angle)")
+    seed.add_argument("--no-table", action="store_true",
+                      help="always run the full global search (sweep, local solves)")
 
 
 def _planned_solves(solver: Any, fixed: bool) -> int:
@@ -112,6 +114,11 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     # the file's range of a target, and the NLP's range of the throwing angle, named by option
     check_option("--target", args.target, SCHEMA.sections["targets"]["default"])
     check_range("--throw-angle", args.throw_angle, -ALPHA0_BOUND, ALPHA0_BOUND, unit="rad")
+    if args.table is not None and args.throw_angle is not None:
+        from castopt.errors import ParameterError
+
+        raise ParameterError("--table", "seeds the optimum over the throwing angle; it is not "
+                                        "used with a fixed --throw-angle")
     pf = load_problem(args.problem, parse_overrides(args.set), "davide_3d")
     folder = out_dir(args)  # before anything is computed
     target = np.asarray(args.target if args.target is not None
