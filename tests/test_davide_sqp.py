@@ -330,3 +330,21 @@ def test_cli_refuses_a_table_it_would_not_use(capsys, argv, words):
         code = exc.code
     err = capsys.readouterr().err
     assert code == 2 and words in err
+
+
+def test_cli_solve_time_excludes_loading_the_kernels(capsys, monkeypatch):
+    import json
+    import time
+
+    from castopt.cli import main
+    from castopt.models.davide_sqp import DavideSQP
+
+    def slow_load(self):
+        time.sleep(1.0)  # what the numba cache costs a fresh process, made unmistakable
+        return 1.0
+
+    monkeypatch.setattr(DavideSQP, "load_kernels", slow_load)
+    code = main(["solve", "davide_3d", "-q", "--json", "--target", "1.1", "0.9", "0.1"])
+    res = json.loads(capsys.readouterr().out)
+    assert code == 0 and res["global_method"] == "table"
+    assert res["kernel_load_s"] == 1.0 and res["solve_time_s"] < 1.0

@@ -127,6 +127,9 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     fixed = args.throw_angle is not None
     table, table_note = (None, "") if fixed or args.no_table else _table(args, solver)
     seeded = None
+    # the compiled kernels load once per process (numba's cache, 0.5-1 s): before the clock,
+    # so that solve_time_s is the solve alone
+    kernel_s = solver.sqp.load_kernels() if solver.settings.method == "sqp" else 0.0
     with bar(args, "davide_3d", total=_planned_solves(solver, fixed), unit="solve") as progress:
         _count_solves(solver, progress, fixed)
         t0 = time.perf_counter()
@@ -153,6 +156,7 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
         out[f"{key}_method"] = None if sol is None else sol.method
         out[f"{key}_message"] = None if sol is None else sol.message
     out["solve_time_s"] = solve_time
+    out["kernel_load_s"] = kernel_s
     if not fixed:
         out["global_method"] = "table" if seeded is not None and seeded.source == "table" \
             else "global_search"

@@ -233,6 +233,17 @@ class DavideSQP:
                               prog.substeps, prog.alpha_var, float(alpha), geom.b, geom.r,
                               geom.omega0, geom.m, geom.g, xin, use_x0)
 
+    def load_kernels(self) -> float:
+        """Load the compiled kernels (numba's cache; compiled on first use) by a one-interval
+        solve and a switching check of one arc; returns the seconds it took (most of a
+        process's first solve, about 0.5-1 s, none of the later ones)."""
+        t0 = time.perf_counter()
+        target = np.array([self.geom.r, 0.0, 0.0]) + 1.0
+        self.solve_grid(target, np.zeros((1, 3)), 1.0, 0.0, free_alpha=True, x0=np.zeros(6))
+        arcs = self.solve_arcs(target, np.zeros((1, 3)), np.ones(1), 0.0, 2, free_alpha=True)
+        self.switching_check(arcs, 2)
+        return time.perf_counter() - t0
+
     # ------------------------------------------------------------------ solves
     def solve_grid(self, target: np.ndarray, u: np.ndarray, tf: float, alpha0: float, *,
                    free_alpha: bool = False, x0: np.ndarray | None = None) -> Solution:
