@@ -348,3 +348,13 @@ def test_cli_solve_time_excludes_loading_the_kernels(capsys, monkeypatch):
     res = json.loads(capsys.readouterr().out)
     assert code == 0 and res["global_method"] == "table"
     assert res["kernel_load_s"] == 1.0 and res["solve_time_s"] < 1.0
+
+
+def test_a_replan_from_a_measured_state_keeps_the_angle(solvers):
+    from castopt.errors import ParameterError
+
+    sqp, _, first = solvers
+    # mid-flight the platform stands at its throwing angle: it is no variable any more
+    with pytest.raises(ParameterError, match="free_alpha"):
+        sqp.sqp.solve_grid(TARGETS[1], first.u[10:], first.tf - first.t[10], ALPHA,
+                           free_alpha=True, x0=first.x[10])

@@ -160,7 +160,7 @@ class DavideSQP:
                        lo, hi)
 
     @staticmethod
-    def _inputs(target: np.ndarray, alpha0: float, x0: np.ndarray | None,
+    def _inputs(target: np.ndarray, alpha0: float, x0: np.ndarray | None, free_alpha: bool,
                 **starts: np.ndarray | float) -> tuple[np.ndarray, np.ndarray | None]:
         """The target (3,) and the measured state (6,) or None, checked with the start values;
         :class:`ParameterError` naming the field otherwise (the kernel reads exactly 3 and 6
@@ -177,6 +177,10 @@ class DavideSQP:
                                            "values")
         if x0 is None:
             return t, None
+        if free_alpha:
+            raise ParameterError("free_alpha", "must be False with a measured state x0: in "
+                                               "flight the platform stands at its throwing "
+                                               "angle, which only sets the attachment points")
         x = np.asarray(x0, dtype=float)
         if x.shape != (6,) or not np.all(np.isfinite(x)):
             raise ParameterError("x0", f"expected a finite state (x, y, z, vx, vy, vz) of 6 "
@@ -239,7 +243,7 @@ class DavideSQP:
         process's first solve, about 0.5-1 s, none of the later ones)."""
         t0 = time.perf_counter()
         target = np.array([self.geom.r, 0.0, 0.0]) + 1.0
-        self.solve_grid(target, np.zeros((1, 3)), 1.0, 0.0, free_alpha=True, x0=np.zeros(6))
+        self.solve_grid(target, np.zeros((1, 3)), 1.0, 0.0, x0=np.zeros(6))
         arcs = self.solve_arcs(target, np.zeros((1, 3)), np.ones(1), 0.0, 2, free_alpha=True)
         self.switching_check(arcs, 2)
         return time.perf_counter() - t0
@@ -250,13 +254,14 @@ class DavideSQP:
         """The grid optimum near ``(u, tf, alpha0)`` (``u``: ``(N, 3)`` tensions).
 
         ``x0`` replaces the throw state (a measured state: the angle then only sets the
-        attachment points); with it ``u`` may have any number ``n >= 1`` of rows (a shrinking
-        horizon: the rest of a plan on its own grid re-solves in a few Newton steps, where a
-        resampling onto a new grid moves every switch). The result's ``warm`` holds the SQP's
-        variables, working set and end-state multipliers.
+        attachment points and stays fixed, ``free_alpha=False``); with it ``u`` may have any
+        number ``n >= 1`` of rows (a shrinking horizon: the rest of a plan on its own grid
+        re-solves in a few Newton steps, where a resampling onto a new grid moves every
+        switch). The result's ``warm`` holds the SQP's variables, working set and end-state
+        multipliers.
         """
         u = np.asarray(u, dtype=float)
-        target, x0 = self._inputs(target, alpha0, x0, u=u, tf=tf)
+        target, x0 = self._inputs(target, alpha0, x0, free_alpha, u=u, tf=tf)
         n = self.N if x0 is None else (u.shape[0] if u.ndim == 2 else -1)
         if u.shape != (n, 3) or n < 1:
             raise ParameterError("u", f"expected shape ({self.N if x0 is None else 'n'}, 3), "
@@ -287,7 +292,8 @@ class DavideSQP:
         if len(durations) != len(levels):
             raise ParameterError("durations", f"expected {len(levels)} arc durations, got "
                                               f"{len(durations)}")
-        target, x0 = self._inputs(target, alpha0, x0, levels=levels, durations=durations)
+        target, x0 = self._inputs(target, alpha0, x0, free_alpha, levels=levels,
+                                  durations=durations)
         prog = self.arc_program(levels, steps_per_arc, free_alpha)
         z0 = durations if not free_alpha else np.r_[durations, float(alpha0)]
         z, lam, ws, status, it, defect, dt = self._run(prog, z0, alpha0, target, x0)
