@@ -358,3 +358,16 @@ def test_a_replan_from_a_measured_state_keeps_the_angle(solvers):
     with pytest.raises(ParameterError, match="free_alpha"):
         sqp.sqp.solve_grid(TARGETS[1], first.u[10:], first.tf - first.t[10], ALPHA,
                            free_alpha=True, x0=first.x[10])
+
+
+@pytest.mark.parametrize("field,value", [
+    ("max_stages", 0), ("stage_step", 0.0), ("stage_step", math.nan), ("max_iter", 0),
+    ("stage_iter", 0), ("ctol", -1.0), ("gtol", math.inf), ("mtol", 0.0),
+    ("stage_ctol", math.nan), ("bound_tol", -1e-4), ("max_iter", 2.5),
+])
+def test_sqp_settings_refuse_values_that_cannot_solve(field, value):
+    from castopt.errors import ParameterError
+    from castopt.models.davide_sqp import SQPSettings
+
+    with pytest.raises(ParameterError, match=field):
+        SQPSettings(**{field: value})

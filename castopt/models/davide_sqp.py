@@ -20,6 +20,7 @@ decision of a controller); cold starts are IPOPT's job. The throwing angle is fi
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -75,6 +76,20 @@ class SQPSettings:
     stage_ctol: float = 1e-6
     stage_iter: int = 8
     max_stages: int = 64
+
+    def __post_init__(self) -> None:
+        for name in ("max_iter", "stage_iter", "max_stages"):
+            v = getattr(self, name)
+            if not (isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1):
+                raise ParameterError(f"sqp.{name}", f"must be an integer >= 1, got {v!r}")
+        for name in ("ctol", "gtol", "mtol", "stage_step", "stage_ctol"):
+            v = getattr(self, name)
+            if not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
+                raise ParameterError(f"sqp.{name}", f"must be finite and > 0, got {v!r}")
+        if not (isinstance(self.bound_tol, numbers.Real) and math.isfinite(self.bound_tol)
+                and self.bound_tol >= 0):
+            raise ParameterError("sqp.bound_tol", f"must be finite and >= 0, got "
+                                                  f"{self.bound_tol!r}")
 
 
 @dataclass
