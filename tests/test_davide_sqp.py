@@ -371,3 +371,18 @@ def test_sqp_settings_refuse_values_that_cannot_solve(field, value):
 
     with pytest.raises(ParameterError, match=field):
         SQPSettings(**{field: value})
+
+
+def test_solve_arcs_refuses_levels_outside_the_tension_bounds(solvers):
+    from castopt.errors import ParameterError
+
+    sqp, _, first = solvers
+    grid = sqp.solve_free(TARGETS[0], first)
+    fast, _ = sqp.refine(grid)
+    steps = sqp.settings.refine_segments * sqp.settings.refine_substeps
+    for bad in (sqp.geom.u_max * 1.5, -1.0):
+        levels = np.asarray(fast.u, dtype=float).copy()
+        levels[2, 1] = bad
+        with pytest.raises(ParameterError, match="levels"):
+            sqp.sqp.solve_arcs(TARGETS[0], levels, np.diff(fast.t), fast.statics["alpha0"],
+                               steps, free_alpha=True)

@@ -309,6 +309,10 @@ class DavideSQP:
                                               f"{len(durations)}")
         target, x0 = self._inputs(target, alpha0, x0, free_alpha, levels=levels,
                                   durations=durations)
+        if np.any(levels < self.u_lower) or np.any(levels > self.geom.u_max):
+            raise ParameterError("levels", f"tensions must lie in [{self.u_lower:g}, "
+                                           f"{self.geom.u_max:g}] N, got "
+                                           f"[{levels.min():g}, {levels.max():g}]")
         prog = self.arc_program(levels, steps_per_arc, free_alpha)
         z0 = durations if not free_alpha else np.r_[durations, float(alpha0)]
         z, lam, ws, status, it, defect, dt = self._run(prog, z0, alpha0, target, x0)
