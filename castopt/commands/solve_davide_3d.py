@@ -31,10 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="optimise alpha0 globally (default when no angle is given): seeded "
                             "from the DAVIDE table where the target is in its domain, else the "
                             "full global search")
-    parser.add_argument("--table", default=None, metavar="PATH",
-                        help="DAVIDE table seeding the global optimum (default: lut/davide.h5)")
-    parser.add_argument("--no-table", action="store_true",
-                        help="always run the full global search (sweep, local solves)")
+    seed = parser.add_mutually_exclusive_group()
+    seed.add_argument("--table", default=None, metavar="PATH",
+                      help="DAVIDE table seeding the global optimum (default: lut/davide.h5; "
+                           "not with --throw-angle)")
+    seed.add_argument("--no-table", action="store_true",
+                      help="always run the full global search (sweep, local solves)")
 
 
 def _planned_solves(solver: Any, fixed: bool) -> int:
@@ -112,6 +114,11 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     # the file's range of a target, and the NLP's range of the throwing angle, named by option
     check_option("--target", args.target, SCHEMA.sections["targets"]["default"])
     check_range("--throw-angle", args.throw_angle, -ALPHA0_BOUND, ALPHA0_BOUND, unit="rad")
+    if args.table is not None and args.throw_angle is not None:
+        from castopt.errors import ParameterError
+
+        raise ParameterError("--table", "seeds the optimum over the throwing angle; it is not "
+                                        "used with a fixed --throw-angle")
     pf = load_problem(args.problem, parse_overrides(args.set), "davide_3d")
     folder = out_dir(args)  # before anything is computed
     target = np.asarray(args.target if args.target is not None
@@ -120,6 +127,9 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     fixed = args.throw_angle is not None
     table, table_note = (None, "") if fixed or args.no_table else _table(args, solver)
     seeded = None
+    # the compiled kernels load once per process (numba's cache, 0.5-1 s): before the clock,
+    # so that solve_time_s is the solve alone
+    kernel_s = solver.sqp.load_kernels() if solver.settings.method == "sqp" else 0.0
     with bar(args, "davide_3d", total=_planned_solves(solver, fixed), unit="solve") as progress:
         _count_solves(solver, progress, fixed)
         t0 = time.perf_counter()
@@ -139,7 +149,14 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     out: dict[str, Any] = {"problem": pf.name, "digest": pf.digest(), "target": target.tolist(),
                            "throw_angle_mode": mode, "model": pf.values["model"]}
     out.update(res.summary())
+    # which solver produced the grid solution and the refinement, and their notes (an IPOPT
+    # fallback after the SQP did not converge, arcs inserted, a refinement that fell back to
+    # castopt.ocp's): a success does not hide how it was reached
+    for key, sol in (("grid", res.grid), ("refinement", res.refined)):
+        out[f"{key}_method"] = None if sol is None else sol.method
+        out[f"{key}_message"] = None if sol is None else sol.message
     out["solve_time_s"] = solve_time
+    out["kernel_load_s"] = kernel_s
     if not fixed:
         out["global_method"] = "table" if seeded is not None and seeded.source == "table" \
             else "global_search"
@@ -192,6 +209,10 @@ def text(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
             v for k, v in r["model"].items()}
         out["grid solution tf [s]"] = r["grid_tf"]
         out["grid solution status"] = r["grid_status"]
+        for key in ("grid", "refinement"):
+            if r.get(f"{key}_method"):
+                out[f"{key} solved by"] = r[f"{key}_method"] + (
+                    f" ({r[f'{key}_message']})" if r.get(f"{key}_message") else "")
         out["end-state error of the re-integration [m, m/s]"] = r["defect"]
         if arcs:
             out["arcs"] = Table(("u [N]", "from [s]", "to [s]"),

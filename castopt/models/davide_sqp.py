@@ -20,6 +20,7 @@ decision of a controller); cold starts are IPOPT's job. The throwing angle is fi
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -75,6 +76,20 @@ class SQPSettings:
     stage_ctol: float = 1e-6
     stage_iter: int = 8
     max_stages: int = 64
+
+    def __post_init__(self) -> None:
+        for name in ("max_iter", "stage_iter", "max_stages"):
+            v = getattr(self, name)
+            if not (isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1):
+                raise ParameterError(f"sqp.{name}", f"must be an integer >= 1, got {v!r}")
+        for name in ("ctol", "gtol", "mtol", "stage_step", "stage_ctol"):
+            v = getattr(self, name)
+            if not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
+                raise ParameterError(f"sqp.{name}", f"must be finite and > 0, got {v!r}")
+        if not (isinstance(self.bound_tol, numbers.Real) and math.isfinite(self.bound_tol)
+                and self.bound_tol >= 0):
+            raise ParameterError("sqp.bound_tol", f"must be finite and >= 0, got "
+                                                  f"{self.bound_tol!r}")
 
 
 @dataclass
@@ -159,6 +174,34 @@ class DavideSQP:
                        np.full(K, min(int(hs), int(steps_per_arc)), dtype=np.int64), alpha_var,
                        lo, hi)
 
+    @staticmethod
+    def _inputs(target: np.ndarray, alpha0: float, x0: np.ndarray | None, free_alpha: bool,
+                **starts: np.ndarray | float) -> tuple[np.ndarray, np.ndarray | None]:
+        """The target (3,) and the measured state (6,) or None, checked with the start values;
+        :class:`ParameterError` naming the field otherwise (the kernel reads exactly 3 and 6
+        values, and a non-finite one would only come back as a failed solve)."""
+        t = np.asarray(target, dtype=float)
+        if t.shape != (3,) or not np.all(np.isfinite(t)):
+            raise ParameterError("target", f"expected 3 finite coordinates [m], got {target!r}")
+        if not math.isfinite(float(alpha0)):
+            raise ParameterError("alpha0", f"expected a finite throwing angle [rad], got "
+                                           f"{alpha0!r}")
+        for name, v in starts.items():
+            if not np.all(np.isfinite(np.asarray(v, dtype=float))):
+                raise ParameterError(name, "the warm start must be finite, got non-finite "
+                                           "values")
+        if x0 is None:
+            return t, None
+        if free_alpha:
+            raise ParameterError("free_alpha", "must be False with a measured state x0: in "
+                                               "flight the platform stands at its throwing "
+                                               "angle, which only sets the attachment points")
+        x = np.asarray(x0, dtype=float)
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            raise ParameterError("x0", f"expected a finite state (x, y, z, vx, vy, vz) of 6 "
+                                       f"values, got shape {x.shape}: {x0!r}")
+        return t, x
+
     def _run(self, prog: Program, z0: np.ndarray, alpha_fix: float, target: np.ndarray,
              x0: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, float,
                                              float]:
@@ -209,18 +252,31 @@ class DavideSQP:
                               prog.substeps, prog.alpha_var, float(alpha), geom.b, geom.r,
                               geom.omega0, geom.m, geom.g, xin, use_x0)
 
+    def load_kernels(self) -> float:
+        """Load the compiled kernels (numba's cache; compiled on first use) by a one-interval
+        solve and a switching check of one arc; returns the seconds it took (most of a
+        process's first solve, about 0.5-1 s, none of the later ones)."""
+        t0 = time.perf_counter()
+        target = np.array([self.geom.r, 0.0, 0.0]) + 1.0
+        self.solve_grid(target, np.zeros((1, 3)), 1.0, 0.0, x0=np.zeros(6))
+        arcs = self.solve_arcs(target, np.zeros((1, 3)), np.ones(1), 0.0, 2, free_alpha=True)
+        self.switching_check(arcs, 2)
+        return time.perf_counter() - t0
+
     # ------------------------------------------------------------------ solves
     def solve_grid(self, target: np.ndarray, u: np.ndarray, tf: float, alpha0: float, *,
                    free_alpha: bool = False, x0: np.ndarray | None = None) -> Solution:
         """The grid optimum near ``(u, tf, alpha0)`` (``u``: ``(N, 3)`` tensions).
 
         ``x0`` replaces the throw state (a measured state: the angle then only sets the
-        attachment points); with it ``u`` may have any number ``n >= 1`` of rows (a shrinking
-        horizon: the rest of a plan on its own grid re-solves in a few Newton steps, where a
-        resampling onto a new grid moves every switch). The result's ``warm`` holds the SQP's
-        variables, working set and end-state multipliers.
+        attachment points and stays fixed, ``free_alpha=False``); with it ``u`` may have any
+        number ``n >= 1`` of rows (a shrinking horizon: the rest of a plan on its own grid
+        re-solves in a few Newton steps, where a resampling onto a new grid moves every
+        switch). The result's ``warm`` holds the SQP's variables, working set and end-state
+        multipliers.
         """
         u = np.asarray(u, dtype=float)
+        target, x0 = self._inputs(target, alpha0, x0, free_alpha, u=u, tf=tf)
         n = self.N if x0 is None else (u.shape[0] if u.ndim == 2 else -1)
         if u.shape != (n, 3) or n < 1:
             raise ParameterError("u", f"expected shape ({self.N if x0 is None else 'n'}, 3), "
@@ -251,6 +307,12 @@ class DavideSQP:
         if len(durations) != len(levels):
             raise ParameterError("durations", f"expected {len(levels)} arc durations, got "
                                               f"{len(durations)}")
+        target, x0 = self._inputs(target, alpha0, x0, free_alpha, levels=levels,
+                                  durations=durations)
+        if np.any(levels < self.u_lower) or np.any(levels > self.geom.u_max):
+            raise ParameterError("levels", f"tensions must lie in [{self.u_lower:g}, "
+                                           f"{self.geom.u_max:g}] N, got "
+                                           f"[{levels.min():g}, {levels.max():g}]")
         prog = self.arc_program(levels, steps_per_arc, free_alpha)
         z0 = durations if not free_alpha else np.r_[durations, float(alpha0)]
         z, lam, ws, status, it, defect, dt = self._run(prog, z0, alpha0, target, x0)
