@@ -7,6 +7,7 @@ into a :class:`~castopt.ocp.solution.Solution`.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,7 +16,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from castopt.errors import ParameterError
 from castopt.ocp.status import SolveStatus
+
+SOLVER_LOCK = threading.RLock()
+"""Held while an IPOPT solver is created or runs: IPOPT and its linear solver MUMPS keep global
+state and are not thread-safe, and CasADi releases the GIL while they run, so two solves at
+once from two threads (of one problem or of two) corrupt memory and crash the interpreter.
+Solves from several threads are therefore run one at a time; use processes for parallelism."""
 
 
 @dataclass(frozen=True)
@@ -109,13 +117,21 @@ class BuiltNLP:
 
     def solver(self, warm: bool = False) -> ca.Function:
         """The IPOPT solver (built on first use, then reused)."""
-        if warm not in self._solvers:
-            t0 = time.perf_counter()
-            self._solvers[warm] = ca.nlpsol(
-                "castopt_nlp", "ipopt", self.nlp, self.options.as_dict(warm=warm)
-            )
-            self.build_time += time.perf_counter() - t0
-        return self._solvers[warm]
+        with SOLVER_LOCK:
+            if warm not in self._solvers:
+                t0 = time.perf_counter()
+                try:
+                    self._solvers[warm] = ca.nlpsol(
+                        "castopt_nlp", "ipopt", self.nlp, self.options.as_dict(warm=warm)
+                    )
+                except RuntimeError as exc:
+                    if "option" not in str(exc).lower():
+                        raise
+                    why = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
+                    raise ParameterError("ipopt", f"IPOPT refused the options of {self.options}"
+                                                  f": {why}") from exc
+                self.build_time += time.perf_counter() - t0
+            return self._solvers[warm]
 
     def run(
         self,
@@ -139,8 +155,9 @@ class BuiltNLP:
             args["lam_g0"] = lam_g0
         t0 = time.perf_counter()
         try:
-            res = solver(**args)
-            stats = solver.stats()
+            with SOLVER_LOCK:
+                res = solver(**args)
+                stats = solver.stats()
         except RuntimeError as exc:  # evaluation errors inside the solver
             n = w0.size
             return RawResult(np.full(n, np.nan), np.nan, np.full(self.lbg.size, np.nan),

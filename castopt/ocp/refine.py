@@ -670,7 +670,10 @@ class SwitchingTimeRefinement:
         problem
             The problem ``solution`` solves.
         solution
-            A grid solution (e.g. from multiple shooting), ideally successful.
+            A grid solution (e.g. from multiple shooting). One that did not converge (status
+            other than ``success`` or ``acceptable``) is not refined unless ``structure`` is
+            given: it is returned with its own status and ``message`` starting
+            ``not refined:``.
         structure
             The arc structure to impose; default: :func:`detect_structure` of ``solution``.
         fix_statics
@@ -690,6 +693,16 @@ class SwitchingTimeRefinement:
             ``refinement rejected``. When the check gives up after confirmed insertions, the
             best point it found (the one with the last inserted arc) is returned.
         """
+        if structure is None and solution.status not in (SolveStatus.SUCCESS,
+                                                         SolveStatus.ACCEPTABLE):
+            # nothing to read a structure from: the grid's failure is the answer
+            why = f" ({solution.message})" if solution.message else ""
+            failed = Solution(**{**solution.__dict__, "warm": dict(solution.warm),
+                                 "message": f"not refined: the grid solution is "
+                                            f"{solution.status.value}{why}"})
+            if raise_on_failure:
+                raise SolveError(f"{problem.name}: {failed.message}", failed.status, failed)
+            return failed
         st = structure or detect_structure(problem, solution, level_tol=self.level_tol,
                                            max_transition=self.max_transition,
                                            max_switches=self.max_switches)
