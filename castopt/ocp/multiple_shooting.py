@@ -76,6 +76,28 @@ class Layout:
         return np.repeat(np.arange(self.n_phases), self.N)
 
 
+GUESS_KEYS = frozenset({"tf", "phase_durations", "x", "u", "statics"})
+"""The keys of a dict guess (:meth:`ShootingNLP.initial_guess`)."""
+
+
+def _finite(field: str, value: Any, shape: tuple[int, ...] | None) -> np.ndarray:
+    """``value`` as a finite float array of ``shape`` (any shape when None), else a
+    ParameterError naming ``field`` and the expected shape."""
+    want = "numbers" if shape is None else f"{int(np.prod(shape))} number(s) (shape {shape})"
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(field, f"expected {want}, got {value!r}") from None
+    if shape is not None:
+        if arr.size != int(np.prod(shape)):
+            raise ParameterError(field, f"expected {want}, got {arr.size} (shape "
+                                        f"{arr.shape})")
+        arr = arr.reshape(shape)
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(field, f"expected finite values, got {arr.tolist()}"[:300])
+    return arr
+
+
 def _is_count(n: Any) -> bool:
     """True for an integer >= 1 (a Python or NumPy integer, not a bool)."""
     return isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 1
@@ -265,15 +287,30 @@ class ShootingNLP:
         pr, lay = self.problem, self.layout
         if isinstance(guess, Solution):
             return self._guess_from_solution(guess)
+        if guess is not None and not isinstance(guess, dict):
+            raise ParameterError("guess", f"expected a dict (keys {sorted(GUESS_KEYS)}), a "
+                                          f"Solution or None, got {type(guess).__name__}")
         guess = dict(guess or {})
-        s = np.array([
-            guess.get("statics", {}).get(v.name, v.default_guess)
-            for v in pr.statics
-        ], dtype=float)
+        unknown = sorted(set(guess) - GUESS_KEYS, key=str)
+        if unknown:
+            raise ParameterError(f"guess.{unknown[0]}", f"unknown key; expected some of "
+                                                        f"{sorted(GUESS_KEYS)}")
+        statics = guess.get("statics", {})
+        if not isinstance(statics, dict) or set(statics) - {v.name for v in pr.statics}:
+            raise ParameterError("guess.statics", f"expected a dict of the static variables "
+                                                  f"{[v.name for v in pr.statics]}, got "
+                                                  f"{statics!r}")
+        s = _finite("guess.statics", [statics.get(v.name, v.default_guess) for v in pr.statics],
+                    (pr.ns,))
         if "phase_durations" in guess:
-            T = np.asarray(guess["phase_durations"], dtype=float).reshape(-1)
+            T = _finite("guess.phase_durations", guess["phase_durations"], (lay.n_phases,))
+            if np.any(T < 0) or not np.sum(T) > 0:
+                raise ParameterError("guess.phase_durations", f"got {T.tolist()}; expected "
+                                                              f"durations >= 0, not all zero")
         else:
-            tf = float(guess.get("tf", pr.default_tf))
+            tf = float(_finite("guess.tf", guess.get("tf", pr.default_tf), (1,))[0])
+            if not tf > 0:
+                raise ParameterError("guess.tf", f"got {tf:g}; expected a final time > 0")
             T = np.full(lay.n_phases, tf / lay.n_phases)
         tnodes = np.concatenate([[0.0], np.cumsum(np.repeat(T / np.array(lay.N), lay.N))])
         tau = tnodes / tnodes[-1] if tnodes[-1] > 0 else np.linspace(0, 1, lay.n_nodes)
@@ -282,9 +319,10 @@ class ShootingNLP:
             x0 = np.asarray(as_sx_function(pr.initial_state)(s, p)).reshape(-1)
             X = np.tile(x0, (lay.n_nodes, 1))
         elif callable(xg):
-            X = np.array([np.asarray(xg(ti), dtype=float).reshape(-1) for ti in tau])
+            X = _finite("guess.x", [_finite("guess.x", xg(ti), (pr.nx,)) for ti in tau],
+                        (lay.n_nodes, pr.nx))
         else:
-            X = np.asarray(xg, dtype=float).reshape(lay.n_nodes, pr.nx)
+            X = _finite("guess.x", xg, (lay.n_nodes, pr.nx))
         ug = guess.get("u")
         lo, hi = pr.u_bounds
         finite = np.isfinite(lo) & np.isfinite(hi)
@@ -295,11 +333,12 @@ class ShootingNLP:
             Uv = np.tile(mid, (lay.n_intervals, 1))
         elif callable(ug):
             tm = 0.5 * (tau[:-1] + tau[1:])
-            Uv = np.array([np.asarray(ug(ti), dtype=float).reshape(-1) for ti in tm])
+            Uv = _finite("guess.u", [_finite("guess.u", ug(ti), (pr.nu,)) for ti in tm],
+                         (lay.n_intervals, pr.nu))
         else:
-            ua = np.asarray(ug, dtype=float)
+            ua = _finite("guess.u", ug, None)
             Uv = (np.tile(ua.reshape(-1), (lay.n_intervals, 1)) if ua.size == pr.nu
-                  else ua.reshape(lay.n_intervals, pr.nu))
+                  else _finite("guess.u", ua, (lay.n_intervals, pr.nu)))
         return lay.join(T, X, Uv, s)
 
     def _guess_from_solution(self, sol: Solution) -> np.ndarray:

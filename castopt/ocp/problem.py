@@ -40,8 +40,12 @@ XSP = ("x", "s", "p")
 
 
 def _bounds(name: str, lo: Sequence[float], hi: Sequence[float], n: int) -> tuple[np.ndarray, ...]:
-    lo_a = np.asarray(lo, dtype=float).reshape(-1)
-    hi_a = np.asarray(hi, dtype=float).reshape(-1)
+    try:
+        lo_a = np.asarray(lo, dtype=float).reshape(-1)
+        hi_a = np.asarray(hi, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ParameterError(name, f"expected (lower, upper), each {n} number(s), got "
+                                   f"({lo!r}, {hi!r})") from None
     if lo_a.size != n or hi_a.size != n:
         raise ParameterError(name, f"expected {n} lower and upper bounds, "
                                    f"got {lo_a.size}, {hi_a.size}")
@@ -50,6 +54,24 @@ def _bounds(name: str, lo: Sequence[float], hi: Sequence[float], n: int) -> tupl
     if np.any(lo_a > hi_a):
         raise ParameterError(name, f"lower bound above upper bound: {lo_a} > {hi_a}")
     return lo_a, hi_a
+
+
+def _number(name: str, value: object) -> float:
+    """``value`` as a float (a ParameterError naming ``name`` if it is not a number)."""
+    if isinstance(value, str | bool):
+        raise ParameterError(name, f"expected a number, got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError(name, f"expected a number, got {value!r}") from None
+
+
+def _pair(name: str, value: object, number: bool = False) -> tuple:
+    """``(lower, upper)`` from a two-element sequence (numbers when ``number``)."""
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != 2:
+        raise ParameterError(name, f"expected (lower, upper), got {value!r}")
+    lo, hi = value
+    return (_number(f"{name}[0]", lo), _number(f"{name}[1]", hi)) if number else (lo, hi)
 
 
 @dataclass(frozen=True)
@@ -159,21 +181,31 @@ class OptimalControlProblem:
     units: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self._check_names()
         nx, nu = len(self.states), len(self.controls)
-        object.__setattr__(self, "x_bounds", _bounds("x_bounds", *self.x_bounds, nx))
-        object.__setattr__(self, "u_bounds", _bounds("u_bounds", *self.u_bounds, nu))
+        object.__setattr__(self, "x_bounds", _bounds("x_bounds", *_pair("x_bounds",
+                                                                        self.x_bounds), nx))
+        object.__setattr__(self, "u_bounds", _bounds("u_bounds", *_pair("u_bounds",
+                                                                        self.u_bounds), nu))
         if np.any(self.u_bounds[0] == np.inf) or np.any(self.u_bounds[1] == -np.inf):
             raise ParameterError("u_bounds", "lower bounds must be < inf and upper bounds > -inf")
-        tf_min, tf_max = (float(v) for v in self.tf_bounds)
+        tf_min, tf_max = _pair("tf_bounds", self.tf_bounds, number=True)
         if not (math.isfinite(tf_min) and tf_min > 0):
             raise ParameterError("tf_min", f"must be finite and > 0, got {tf_min}")
         if math.isnan(tf_max) or tf_max < tf_min:
             raise ParameterError("tf_max", f"must be >= tf_min = {tf_min} (inf allowed), "
                                            f"got {tf_max}")
         object.__setattr__(self, "tf_bounds", (tf_min, tf_max))
-        if self.tf_guess is not None and not (tf_min <= float(self.tf_guess) <= tf_max):
-            raise ParameterError("tf_guess", f"must lie in [{tf_min}, {tf_max}], "
-                                             f"got {self.tf_guess}")
+        if self.tf_guess is not None and not (math.isfinite(_number("tf_guess", self.tf_guess))
+                                              and tf_min <= float(self.tf_guess) <= tf_max):
+            raise ParameterError("tf_guess", f"got {self.tf_guess}; expected a finite value in "
+                                             f"[{tf_min}, {tf_max}]")
+        for k, ph in enumerate(self.phases):
+            lo, hi = _pair(f"phases[{k}].duration_bounds", ph.duration_bounds, number=True)
+            if math.isnan(lo) or math.isnan(hi) or not 0 <= lo <= hi or lo == math.inf:
+                raise ParameterError(f"phases[{k}].duration_bounds",
+                                     f"got ({lo:g}, {hi:g}); expected 0 <= lower <= upper <= inf "
+                                     f"(lower finite)")
         self._check_functions()
         self._check_units()
         self._check_constant_start()
@@ -191,6 +223,34 @@ class OptimalControlProblem:
             if s.guess is not None and not (s.lower <= s.guess <= s.upper):
                 raise ParameterError(f"statics.{s.name}", f"guess {s.guess} outside "
                                                           f"[{s.lower}, {s.upper}]")
+
+    def _check_names(self) -> None:
+        """States, controls, statics and parameters have distinct non-empty string names;
+        parameter sizes are integers >= 1."""
+        for fld in ("states", "controls"):
+            names = getattr(self, fld)
+            if isinstance(names, str) or not isinstance(names, Sequence):
+                raise ParameterError(fld, f"expected a tuple of names, got {names!r}")
+            object.__setattr__(self, fld, tuple(names))
+        if not isinstance(self.parameters, dict):
+            raise ParameterError("parameters", f"expected a dict {{name: size}}, got "
+                                               f"{type(self.parameters).__name__}")
+        seen: set[str] = set()
+        for fld, names in (("states", self.states), ("controls", self.controls),
+                           ("statics", [v.name for v in self.statics]),
+                           ("parameters", list(self.parameters))):
+            for name in names:
+                if not isinstance(name, str) or not name:
+                    raise ParameterError(fld, f"expected non-empty string names, got {name!r}")
+                if name in seen:
+                    raise ParameterError(fld, f"name {name!r} is used twice; expected distinct "
+                                              f"names of states, controls, statics and "
+                                              f"parameters")
+                seen.add(name)
+        for name, size in self.parameters.items():
+            if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+                raise ParameterError(f"parameters.{name}", f"size {size!r}; expected an "
+                                                           f"integer >= 1")
 
     def _check_units(self) -> None:
         """Units name a state, control, static variable, parameter or ``t``; they are strings."""
@@ -305,7 +365,11 @@ class OptimalControlProblem:
                                              f"{list(self.parameters)}")
         parts = []
         for key, size in self.parameters.items():
-            v = np.asarray(values[key], dtype=float).reshape(-1)
+            try:
+                v = np.asarray(values[key], dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise ParameterError(key, f"expected {size} number(s), got "
+                                          f"{values[key]!r}") from None
             if v.size != size:
                 raise ParameterError(key, f"expected {size} value(s), got {v.size}")
             if not np.all(np.isfinite(v)):

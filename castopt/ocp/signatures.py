@@ -11,6 +11,7 @@ function with the full signature (the function itself when it already has it). A
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from typing import Any
@@ -139,9 +140,27 @@ def normalise(
     if f.size2_out(0) != 1 and f.size1_out(0) != 1:
         raise ParameterError(name, f"{fname} returns a {f.size1_out(0)}x{f.size2_out(0)} "
                                    f"matrix; expected a column vector")
+    _refuse_nan_constants(name, fname, f)
     if tuple(match) == tuple(inputs) and f.size2_out(0) == 1:
         return f
     return _wrap(name, f, match, inputs, sizes)
+
+
+def _refuse_nan_constants(name: str, fname: str, f: ca.Function) -> None:
+    """A NaN constant in an SX function is a ParameterError naming the field.
+
+    It is nearly always ``math.sin(x)`` (or another ``math`` function) applied to a CasADi
+    symbol, which evaluates the symbol as a float (NaN) instead of building ``sin(x)``; at solve
+    time it would only be an ``Invalid_Number_Detected`` from IPOPT. MX functions are not
+    scanned.
+    """
+    if not f.is_a("SXFunction"):
+        return
+    for k in range(f.n_instructions()):
+        if f.instruction_id(k) == ca.OP_CONST and math.isnan(f.instruction_constant(k)):
+            raise ParameterError(name, f"{fname} holds the constant nan; expected finite "
+                                       f"constants (a math.* function applied to a CasADi "
+                                       f"symbol gives nan: use casadi.sin, casadi.exp, ...)")
 
 
 def _fits(shape: tuple[int, int], n: int) -> bool:
@@ -155,8 +174,7 @@ def _wrap(name: str, f: ca.Function, form: Sequence[str], inputs: Sequence[str],
     sym = ca.MX if f.is_a("MXFunction") else ca.SX
     syms = {i: sym.sym(i, sizes[i]) for i in inputs}
     args = [ca.reshape(syms[i], *f.size_in(k)) for k, i in enumerate(form)]
-    outs = f(*args)
-    outs = list(outs) if isinstance(outs, tuple | list) else [outs]
+    outs = f.call(args)  # a list of outputs, also for a function of no inputs
     first = ca.reshape(outs[0], -1, 1)
     return ca.Function(f.name(), [syms[i] for i in inputs], [first, *outs[1:]], list(inputs),
                        [f.name_out(i) for i in range(f.n_out())])
