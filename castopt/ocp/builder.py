@@ -130,6 +130,23 @@ def _finite_constants(call: str, expr: Any) -> None:
                                        f"constants{hint}")
 
 
+def _guess_value(name: str, g: Any, tau: float, lo: float, hi: float) -> float:
+    """The value of the state guess function ``g`` at normalised time ``tau``, checked: a
+    finite number within the state's bounds (else a ParameterError naming the guess)."""
+    field = f"state('{name}').guess"
+    try:
+        value = g(tau)
+    except Exception as exc:  # noqa: BLE001 - any failure of user code is reported
+        raise ParameterError(field, f"calling it at tau = {tau:g} failed ({type(exc).__name__}: "
+                                    f"{exc}); expected a function of the normalised time tau in "
+                                    f"[0, 1] returning a number") from exc
+    v = _number(field, value)
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise ParameterError(field, f"returns {v:g} at tau = {tau:g}; expected finite values in "
+                                    f"the state's bounds [{lo:g}, {hi:g}]")
+    return v
+
+
 @dataclass
 class OcpSolution:
     """A builder solve: the core :class:`~castopt.ocp.solution.Solution` and the objective.
@@ -201,6 +218,8 @@ class Ocp:
 
     # ----------------------------------------------------------------- symbols
     def _new(self, name: str) -> None:
+        if not isinstance(name, str) or not name:
+            raise ParameterError("name", f"expected a non-empty string, got {name!r}")
         taken = {n for n, *_ in self._states} | {n for n, *_ in self._controls} | \
             {n for n, *_ in self._vars} | {n for n, _ in self._pars}
         if name in taken or name in ("t", "tf"):
@@ -212,6 +231,9 @@ class Ocp:
         """A state; ``start`` is ``x(0)`` (None: free initial state within the bounds)."""
         where = f"state('{name}')"
         lo, hi = _bounds(where, lower, upper)
+        if isinstance(start, ca.MX):
+            raise ParameterError(f"{where}.start", "got an MX expression; expected a number or "
+                                                   "an SX expression of the builder's symbols")
         if guess is not None and not callable(guess):
             guess = _value_in(f"{where}.guess", guess, lo, hi)
         if isinstance(start, ca.SX) and start.is_constant() and start.numel() == 1:
@@ -226,6 +248,9 @@ class Ocp:
                                      f"state's bounds [lower, upper] = [{lo:g}, {hi:g}]; "
                                      f"expected a start within them")
         elif isinstance(start, ca.SX):
+            if not start.is_scalar():
+                raise ParameterError(f"{where}.start", f"got a {start.size1()}x{start.size2()} "
+                                                       f"expression; expected one value x(0)")
             _finite_constants(f"{where}.start", start)
         self._new(name)
         sym = ca.SX.sym(name)
@@ -257,14 +282,28 @@ class Ocp:
         return sym
 
     def parameter(self, name: str, size: int = 1) -> ca.SX:
-        """A parameter whose value is given to :meth:`solve` (``parameters={name: value}``)."""
+        """A parameter whose value is given to :meth:`solve` (``parameters={name: value}``);
+        ``size`` is an integer >= 1."""
+        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+            raise ParameterError(f"parameter('{name}').size", f"got {size!r}; expected an "
+                                                             f"integer >= 1")
         self._new(name)
         sym = ca.SX.sym(name, size)
         self._pars.append((name, sym))
         return sym
 
+    def _state_name(self, call: str, state: Any) -> str:
+        """The name of the state symbol ``state`` (else a ParameterError naming ``call``)."""
+        if isinstance(state, ca.SX) and state.is_scalar() and state.is_symbolic():
+            for name, sym, *_ in self._states:
+                if ca.is_equal(sym, state):
+                    return name
+        raise ParameterError(call, f"{state} is not a state of {self.name}; expected one state "
+                                   f"symbol, as returned by state()")
+
     def initial(self, state: ca.SX) -> ca.SX:
         """``x(0)`` of a state with a free start, for constraints linking start and end."""
+        self._state_name("initial", state)
         for name, sym, start, *_ in self._states:
             if ca.is_equal(sym, state):
                 if start is not None:
@@ -276,9 +315,7 @@ class Ocp:
     # ----------------------------------------------------------------- equations
     def der(self, state: ca.SX, expr: Any) -> None:
         """The state equation ``state' = expr``."""
-        names = [n for n, s, *_ in self._states if ca.is_equal(s, state)]
-        if not names:
-            raise ParameterError("der", f"{state} is not a state of {self.name}")
+        names = [self._state_name("der", state)]
         if names[0] in self._der:
             raise ParameterError("der", f"state {names[0]} already has an equation "
                                  f"({names[0]}' = {self._der[names[0]]}); one der() per state")
@@ -329,8 +366,9 @@ class Ocp:
         self.free_time(value, value, value)
 
     def minimize_time(self) -> None:
-        """Objective ``tf``."""
+        """Objective ``tf`` (replacing any earlier objective, as minimize() and maximize() do)."""
         self._min_time, self._has_objective, self._sign = True, True, 1.0
+        self._final, self._integral = 0, 0
         self._built = None
 
     def minimize(self, final: Any = 0, integral: Any = 0) -> None:
@@ -368,6 +406,10 @@ class Ocp:
         calls += [("minimize(integral=...)", self._integral, common + controls)]
         calls += [("at_end", e, common + [self.tf]) for e in self._end]
         calls += [("minimize(final=...)", self._final, common + [self.tf])]
+        start_ok = [s for _, s, *_ in self._vars] + [s for _, s in self._pars] + \
+            list(self._x0.values())
+        calls += [(f"state('{n}').start", st, start_ok) for n, _, st, *_ in self._states
+                  if isinstance(st, ca.SX)]
         for call, expr, allowed in calls:
             try:
                 used = ca.symvar(ca.SX(expr))
@@ -378,6 +420,8 @@ class Ocp:
             if foreign:
                 where = ("states, variables, parameters and t" + (", controls" if call in
                          ("der", "path", "minimize(integral=...)") else ", tf"))
+                if call.endswith(".start"):
+                    where = "variables, parameters and initial() of free starts"
                 raise ParameterError(call, f"uses {', '.join(foreign)}, which it may not: it "
                                      f"may use the problem's {where}")
 
@@ -410,7 +454,7 @@ class Ocp:
         for name, _, start, lo, hi, guess in self._states:
             if start is None:
                 s0 = self._x0.setdefault(name, ca.SX.sym(f"{name}_0"))
-                g0 = guess(0.0) if callable(guess) else guess
+                g0 = _guess_value(name, guess, 0.0, lo, hi) if callable(guess) else guess
                 statics.append(StaticVariable(f"{name}(0)", lo, hi,
                                               None if g0 is None else float(g0)))
                 S.append(s0)
@@ -427,7 +471,9 @@ class Ocp:
         xf, tf_in = ca.SX.sym("xf", X.numel()), ca.SX.sym("tf_in")
 
         def final(e: Any, tf_value: ca.SX) -> ca.SX:
-            return ca.substitute(ca.substitute(ca.SX(e), X, xf), self.tf, tf_value)
+            # at the end t = tf (when t is a state, X holds it and it becomes xf[-1])
+            e = ca.substitute(ca.substitute(ca.SX(e), X, xf), self.tf, tf_value)
+            return ca.substitute(e, self.t, tf_value)
 
         t_end = xf[-1] if uses_t else tf_in
         cons = [final(e, t_end) for e in end_eq]
@@ -469,11 +515,7 @@ class Ocp:
             out = []
             for name, _, start, lo, hi, g in states:
                 if callable(g):
-                    v = _number(f"state('{name}').guess", g(tau))
-                    if not math.isfinite(v):
-                        raise ParameterError(f"state('{name}').guess", f"returns {v} at "
-                                             f"tau = {tau:g}; expected finite values")
-                    out.append(v)
+                    out.append(_guess_value(name, g, tau, lo, hi))
                 elif g is not None:
                     out.append(float(g))
                 elif start is not None and not isinstance(start, ca.SX):
@@ -519,6 +561,17 @@ class Ocp:
         if isinstance(N, bool) or not isinstance(N, int | np.integer) or N < 1:
             raise ParameterError("N", f"expected an integer >= 1 (the number of shooting "
                                       f"intervals), got {N!r}")
+        for flag, value in (("refine", refine), ("path_at_substeps", path_at_substeps),
+                            ("raise_on_failure", raise_on_failure)):
+            if not isinstance(value, bool | np.bool_):
+                raise ParameterError(flag, f"expected True or False, got {value!r}")
+        if ipopt is not None and not isinstance(ipopt, IpoptOptions):
+            raise ParameterError("ipopt", f"expected castopt.ocp.IpoptOptions (e.g. "
+                                          f"IpoptOptions.unscaled_mumps(tol=1e-6)), got "
+                                          f"{type(ipopt).__name__}")
+        if parameters is not None and not isinstance(parameters, dict):
+            raise ParameterError("parameters", f"expected a dict {{name: value}}, got "
+                                               f"{type(parameters).__name__}")
         pr = self.problem()
         key = (id(pr), N, integrator, substeps, ipopt, path_at_substeps)
         if key not in self._methods:
@@ -544,8 +597,17 @@ class Ocp:
         tt = sol.tf if t is None else _number("t", t)
         slack = 1e-12 * max(sol.tf, 1.0)
         if not -slack <= tt <= sol.tf + slack:
-            raise ParameterError("t", f"t = {tt:g} is outside the solution's time range "
-                                      f"[0, tf] = [0, {sol.tf:.10g}]")
+            raise ParameterError("t", f"t = {tt:.17g} is outside the solution's time range "
+                                      f"[0, tf] = [0, {sol.tf:.17g}]")
+        try:
+            scalar = ca.SX(expr).is_scalar()
+        except (NotImplementedError, TypeError, RuntimeError):
+            raise ParameterError("value", f"{expr!r} is not an expression of the states, "
+                                          f"controls, variables, parameters, t and tf of "
+                                          f"{self.name}") from None
+        if not scalar:
+            raise ParameterError("value", f"{expr} is not a scalar; expected one expression "
+                                          f"(call value() once per component)")
         tt = min(max(tt, 0.0), sol.tf)
         xs = sol.state(tt)
         syms, vals = [], []
