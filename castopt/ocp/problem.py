@@ -52,6 +52,24 @@ def _bounds(name: str, lo: Sequence[float], hi: Sequence[float], n: int) -> tupl
     return lo_a, hi_a
 
 
+def _number(name: str, value: object) -> float:
+    """``value`` as a float (a ParameterError naming ``name`` if it is not a number)."""
+    if isinstance(value, str | bool):
+        raise ParameterError(name, f"expected a number, got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError(name, f"expected a number, got {value!r}") from None
+
+
+def _pair(name: str, value: object, number: bool = False) -> tuple:
+    """``(lower, upper)`` from a two-element sequence (numbers when ``number``)."""
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != 2:
+        raise ParameterError(name, f"expected (lower, upper), got {value!r}")
+    lo, hi = value
+    return (_number(f"{name}[0]", lo), _number(f"{name}[1]", hi)) if number else (lo, hi)
+
+
 @dataclass(frozen=True)
 class Phase:
     """One phase of the motion: its dynamics, its path constraints and its end conditions.
@@ -161,20 +179,29 @@ class OptimalControlProblem:
     def __post_init__(self) -> None:
         self._check_names()
         nx, nu = len(self.states), len(self.controls)
-        object.__setattr__(self, "x_bounds", _bounds("x_bounds", *self.x_bounds, nx))
-        object.__setattr__(self, "u_bounds", _bounds("u_bounds", *self.u_bounds, nu))
+        object.__setattr__(self, "x_bounds", _bounds("x_bounds", *_pair("x_bounds",
+                                                                        self.x_bounds), nx))
+        object.__setattr__(self, "u_bounds", _bounds("u_bounds", *_pair("u_bounds",
+                                                                        self.u_bounds), nu))
         if np.any(self.u_bounds[0] == np.inf) or np.any(self.u_bounds[1] == -np.inf):
             raise ParameterError("u_bounds", "lower bounds must be < inf and upper bounds > -inf")
-        tf_min, tf_max = (float(v) for v in self.tf_bounds)
+        tf_min, tf_max = _pair("tf_bounds", self.tf_bounds, number=True)
         if not (math.isfinite(tf_min) and tf_min > 0):
             raise ParameterError("tf_min", f"must be finite and > 0, got {tf_min}")
         if math.isnan(tf_max) or tf_max < tf_min:
             raise ParameterError("tf_max", f"must be >= tf_min = {tf_min} (inf allowed), "
                                            f"got {tf_max}")
         object.__setattr__(self, "tf_bounds", (tf_min, tf_max))
-        if self.tf_guess is not None and not (tf_min <= float(self.tf_guess) <= tf_max):
-            raise ParameterError("tf_guess", f"must lie in [{tf_min}, {tf_max}], "
-                                             f"got {self.tf_guess}")
+        if self.tf_guess is not None and not (math.isfinite(_number("tf_guess", self.tf_guess))
+                                              and tf_min <= float(self.tf_guess) <= tf_max):
+            raise ParameterError("tf_guess", f"got {self.tf_guess}; expected a finite value in "
+                                             f"[{tf_min}, {tf_max}]")
+        for k, ph in enumerate(self.phases):
+            lo, hi = _pair(f"phases[{k}].duration_bounds", ph.duration_bounds, number=True)
+            if math.isnan(lo) or math.isnan(hi) or not 0 <= lo <= hi or lo == math.inf:
+                raise ParameterError(f"phases[{k}].duration_bounds",
+                                     f"got ({lo:g}, {hi:g}); expected 0 <= lower <= upper <= inf "
+                                     f"(lower finite)")
         self._check_functions()
         self._check_units()
         self._check_constant_start()
