@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import casadi as ca
-from _common import write_results
+from _common import load_note, write_results
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import test_ocp_benchmarks as suite  # noqa: E402
@@ -160,7 +160,10 @@ def best_time(fn) -> tuple[float, object]:  # noqa: ANN001
     return best, out
 
 
-def main() -> None:
+def main(quick: bool = False) -> None:
+    """Solve the suite both ways and write ``bench/results/ocp_suite.md`` / ``.json`` (``quick``:
+    the linear-solver comparison at N = 100 only)."""
+    load0 = load_note()
     rows, figures = [], {}
     for name, (ours, theirs, ref) in PROBLEMS.items():
         t_c, sol = best_time(ours)
@@ -172,7 +175,7 @@ def main() -> None:
                                                        "time_s": t_c, "lines": lines(ours)},
                          "rockit": {"value": val_r, "time_s": t_r, "lines": lines(theirs)}}
     lin_rows = []
-    for n in (100, 400):
+    for n in (100,) if quick else (100, 400):
         for label, opts in (("default (mumps_scaling = 77)", IpoptOptions()),
                             ("mumps_scaling = 0", IpoptOptions.unscaled_mumps())):
             orig = Ocp.solve
@@ -195,11 +198,12 @@ def main() -> None:
              "brachistochrone (solve time only):\n\n| N | setting | status | iterations | "
              "solve s | tf |\n|---|---|---|---|---|---|\n" + "\n".join(
                  "| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r)
-                 + " |" for r in lin_rows))
+                 + " |" for r in lin_rows)
+             + f"\n\nMeasured with {load0} at the start and {load_note()} at the end.")
     write_results("ocp_suite", "Classic OCPs: castopt Ocp builder vs rockit",
                   ["problem", "reference", "castopt", "status", "castopt s", "castopt lines",
                    "rockit", "rockit s", "rockit lines"], rows, figures, notes)
 
 
 if __name__ == "__main__":
-    main()
+    main(quick="--quick" in sys.argv)

@@ -534,8 +534,12 @@ class DavideMinTime:
             flip[cable] = self.u_lower if flip[cable] >= self.geom.u_max else self.geom.u_max
             new_levels = np.vstack([levels[:arc], levels[arc], flip, levels[arc],
                                     levels[arc + 1:]])
-            new_dur = np.r_[dur[:arc], frac * dur[arc], 0.0, (1 - frac) * dur[arc],
-                            dur[arc + 1:]]
+            # the needle starts short but not at zero length: an arc on its bound d = 0 is
+            # released only by a multiplier test, which stalls here; 1e-3 of the arc it splits
+            # converges in a few steps (and shrinks back to 0 when it does not help)
+            eps = 1e-3 * dur[arc]
+            new_dur = np.r_[dur[:arc], max(frac * dur[arc] - eps / 2, 0.0), eps,
+                            max((1 - frac) * dur[arc] - eps / 2, 0.0), dur[arc + 1:]]
             found = self.sqp.solve_arcs(grid.parameters["target"], new_levels, new_dur,
                                         sol.statics["alpha0"], steps,
                                         free_alpha=fix_alpha0 is None)
