@@ -80,6 +80,13 @@ class DecisionStatus(enum.IntFlag):
       measurement, the previous schedule (if any) is kept; ``BRAKED``: the brake is engaged;
     - ``SOLVED`` / ``SOLVE_FAILED_HOLD``: the re-solve succeeded / failed (last command holds);
     - ``PREDICTED``: aimed at the filter's prediction of the target at the arrival time.
+
+    3D loop (:mod:`castopt.online.davide_controller`):
+
+    - ``TARGET_LOST``: the stereo measurement has no position (target lost, ambiguous,
+      occluded, inconsistent rays, bad frame); the last plan holds;
+    - ``FROZEN``: the arrival is closer than the controller's freeze time; the plan is flown as
+      it is (no re-plan).
     """
 
     NONE = 0
@@ -101,6 +108,8 @@ class DecisionStatus(enum.IntFlag):
     SOLVED = 1 << 16
     SOLVE_FAILED_HOLD = 1 << 17
     PREDICTED = 1 << 18
+    TARGET_LOST = 1 << 19
+    FROZEN = 1 << 20
 
     @property
     def text(self) -> str:
@@ -111,7 +120,7 @@ class DecisionStatus(enum.IntFlag):
     def held(self) -> bool:
         """True when the decision kept the previous command because an input was unusable."""
         return bool(self & (DecisionStatus.MEASUREMENT_NAN_HOLD | DecisionStatus.STATE_NAN_HOLD
-                            | DecisionStatus.SOLVE_FAILED_HOLD))
+                            | DecisionStatus.SOLVE_FAILED_HOLD | DecisionStatus.TARGET_LOST))
 
 
 #: Flags in the order they are spelled.
