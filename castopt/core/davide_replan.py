@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from castopt.core.davide_plant import clip_tensions, plant_rhs
 from castopt.core.jit import jit
 
 RP_CONVERGED = 0
@@ -450,3 +451,111 @@ def replan(zref: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal
                 J[a, j] = Jt[a, j]
         defect = new_defect
     return z, RP_ITERATION_LIMIT, max_iter, defect
+
+
+# ---------------------------------------------------------------------- model estimation
+@jit
+def _rk4_run(x0: np.ndarray, controls: np.ndarray, dt: float, params: np.ndarray,
+             out: np.ndarray, work: np.ndarray) -> None:
+    """``out`` = the state after the ``controls`` ``(n, 3)``, each held (clipped) over ``dt``:
+    the arithmetic of :func:`castopt.core.davide_plant.plant_run` with one RK4 step per period,
+    without its per-step allocations (``work``: ``(6, 6)``)."""
+    y = work[0]
+    k1 = work[1]
+    k2 = work[2]
+    k3 = work[3]
+    k4 = work[4]
+    tmp = work[5]
+    uc = np.empty(3)
+    for j in range(6):
+        y[j] = x0[j]
+    for k in range(controls.shape[0]):
+        clip_tensions(controls[k], params[11], uc)
+        plant_rhs(y, uc, params, k1)
+        for j in range(6):
+            tmp[j] = y[j] + 0.5 * dt * k1[j]
+        plant_rhs(tmp, uc, params, k2)
+        for j in range(6):
+            tmp[j] = y[j] + 0.5 * dt * k2[j]
+        plant_rhs(tmp, uc, params, k3)
+        for j in range(6):
+            tmp[j] = y[j] + dt * k3[j]
+        plant_rhs(tmp, uc, params, k4)
+        for j in range(6):
+            y[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    for j in range(6):
+        out[j] = y[j]
+
+
+@jit
+def interval_sensitivity(x0: np.ndarray, controls: np.ndarray, dt: float, params: np.ndarray,
+                         index: np.ndarray, rel_step: float, stride: int) -> tuple:
+    """The state the plant model ``params`` predicts after ``controls`` ``(n, 3)`` from ``x0``
+    (one RK4 step per period ``dt``, as the plant), and its derivatives with respect to
+    ``params[index]`` ``(6, len(index))``: forward differences (steps ``rel_step * max(1,
+    |p|)``) of the same flight integrated with steps of ``stride`` periods under the periods'
+    mean tensions (the derivatives only: RK4 on a few milliseconds is accurate to ~1e-4 of
+    them, at a fraction of the cost)."""
+    work = np.empty((6, 6))
+    pred = np.empty(6)
+    _rk4_run(x0, controls, dt, params, pred, work)
+    n = controls.shape[0]
+    stride = max(1, min(stride, n))
+    n_coarse = (n + stride - 1) // stride
+    coarse = np.zeros((n_coarse, 3))
+    lengths = np.zeros(n_coarse)
+    for k in range(n):
+        c = k // stride
+        for i in range(3):
+            coarse[c, i] += controls[k, i]
+        lengths[c] += 1.0
+    base = np.empty(6)
+    xq = np.empty(6)
+    A = np.empty((6, index.shape[0]))
+    q = params.copy()
+    # the coarse flight: equal steps of stride periods, the last one shorter
+    for c in range(n_coarse):
+        for i in range(3):
+            coarse[c, i] /= lengths[c]
+    _coarse_run(x0, coarse, lengths, dt, params, base, work)
+    for j in range(index.shape[0]):
+        i = index[j]
+        eps = rel_step * max(1.0, abs(params[i]))
+        q[i] = params[i] + eps
+        _coarse_run(x0, coarse, lengths, dt, q, xq, work)
+        q[i] = params[i]
+        for a in range(6):
+            A[a, j] = (xq[a] - base[a]) / eps
+    return pred, A
+
+
+@jit
+def _coarse_run(x0: np.ndarray, controls: np.ndarray, lengths: np.ndarray, dt: float,
+                params: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
+    """RK4 steps of ``lengths[k] dt`` under ``controls[k]``."""
+    y = work[0]
+    k1 = work[1]
+    k2 = work[2]
+    k3 = work[3]
+    k4 = work[4]
+    tmp = work[5]
+    uc = np.empty(3)
+    for j in range(6):
+        y[j] = x0[j]
+    for k in range(controls.shape[0]):
+        h = lengths[k] * dt
+        clip_tensions(controls[k], params[11], uc)
+        plant_rhs(y, uc, params, k1)
+        for j in range(6):
+            tmp[j] = y[j] + 0.5 * h * k1[j]
+        plant_rhs(tmp, uc, params, k2)
+        for j in range(6):
+            tmp[j] = y[j] + 0.5 * h * k2[j]
+        plant_rhs(tmp, uc, params, k3)
+        for j in range(6):
+            tmp[j] = y[j] + h * k3[j]
+        plant_rhs(tmp, uc, params, k4)
+        for j in range(6):
+            y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    for j in range(6):
+        out[j] = y[j]

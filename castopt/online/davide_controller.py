@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -54,10 +54,10 @@ from castopt.core.davide_replan import (
     RP_ITERATION_LIMIT,
     RP_QP_FAILED,
     RP_STALLED,
+    interval_sensitivity,
     replan,
 )
 from castopt.errors import ParameterError
-from castopt.models.davide_sqp import DavideSQP
 from castopt.online.contract import DecisionStatus, status_text
 from castopt.online.davide_filter import TargetFilter3D
 from castopt.online.davide_plan import Plan, TableSeed
@@ -165,8 +165,7 @@ class DavideControllerBase:
 
     def __init__(self, seed: TableSeed, *, accel_psd: float = 1e-5,
                  position_sigma: float = 0.005, initial_speed_sigma: float = 0.3,
-                 match_velocity: bool = True, passes: int = 2, aim_tol: float = 1e-3,
-                 margin: tuple[float, float] = (0.0, 0.0)) -> None:
+                 match_velocity: bool = True, passes: int = 2, aim_tol: float = 1e-3) -> None:
         if not isinstance(seed, TableSeed):
             raise ParameterError("seed", f"expected a TableSeed, got {type(seed).__name__}")
         self.seed = seed
@@ -180,14 +179,6 @@ class DavideControllerBase:
                                  "[1, 10]")
         self.passes = passes
         self.aim_tol = _check("aim_tol", aim_tol, 1e-9, 1.0, "m")
-        lo_m = _check("margin[0]", margin[0], 0.0, 0.25 * self.u_max, "N")
-        hi_m = _check("margin[1]", margin[1], 0.0, 0.25 * self.u_max, "N")
-        self.margin = (lo_m, hi_m)
-        sv = seed.solver
-        self.sqp = sv.sqp if lo_m == hi_m == 0.0 else DavideSQP(
-            replace(self.geom, u_max=self.u_max - hi_m), N=self.N,
-            substeps=sv.settings.substeps, tf_bounds=sv.sqp.tf_bounds, u_lower=lo_m,
-            settings=sv.sqp.settings)
         self.plan: Plan | None = None
         self.nominal: Plan | None = None
         self.alpha0 = math.nan
@@ -262,7 +253,7 @@ class DavideControllerBase:
         sol, warm, info, iters = None, None, {}, 0
         for _ in range(self.passes + 1):
             aim, vel = self._goal_of(T)
-            sol, info = self.seed.nominal(aim, vel, warm, self.sqp)
+            sol, info = self.seed.nominal(aim, vel, warm, **self._nominal_options())
             if sol is None:
                 break
             iters += sol.iterations
@@ -301,6 +292,10 @@ class DavideControllerBase:
 
     def _start(self, time: float) -> None:
         """Hook: the throw is decided."""
+
+    def _nominal_options(self) -> dict[str, Any]:
+        """Options of the nominal's deformation (:meth:`TableSeed.nominal`)."""
+        return {}
 
     # ------------------------------------------------------------------ after the throw
     def decide(self, time: float, state: np.ndarray, meas: Any) -> DavideDecision | None:
@@ -413,7 +408,7 @@ class _Estimating(DavideControllerBase):
     """
 
     #: Estimated entries of the plant's parameter vector: mass, force, attachment points.
-    _THETA = np.array([dp.MASS, 12, 13, 14, *range(9)])
+    _THETA = np.array([dp.MASS, 12, 13, 14, *range(9)], dtype=np.int64)
 
     def __init__(self, seed: TableSeed, *, freeze_time: float = 0.1, estimate: bool = True,
                  mass_prior: float = 0.1, force_prior: float = 1.0, attach_prior: float = 0.03,
@@ -464,14 +459,9 @@ class _Estimating(DavideControllerBase):
             u = np.concatenate(self._u_sent)
             dt = self._dt
             p = self.params
-            pred = dp.plant_run(self._x_prev, u, dt, p, 1)[-1]
+            pred, A = interval_sensitivity(self._x_prev, u, dt, p, self._THETA, 1e-6,
+                                           max(1, round(0.005 / dt)))
             r = x - pred
-            A = np.empty((6, len(self._THETA)))
-            for j, idx in enumerate(self._THETA):
-                eps = 1e-6 * max(1.0, abs(p[idx]))
-                q = p.copy()
-                q[idx] += eps
-                A[:, j] = (dp.plant_run(self._x_prev, u, dt, q, 1)[-1] - pred) / eps
             if np.all(np.isfinite(A)) and np.all(np.isfinite(r)):
                 WA = A * self._wres[:, None]
                 self._info = self._info + A.T @ WA
@@ -535,6 +525,10 @@ class ReplanController(_Estimating):
         self.ctol = _check("ctol", ctol, 1e-14, 1e-2, "")
         self.max_iter = int(_check("max_iter", max_iter, 1, 1000, ""))
         self.qp_iter = int(_check("qp_iter", qp_iter, 1, 10000, ""))
+
+    def _nominal_options(self) -> dict[str, Any]:
+        return {"tf_weight": self.tf_weight, "penalty": self.penalty,
+                "qp_iter": self.qp_iter}
 
     def _correct(self, time: float, x: np.ndarray) -> tuple[DecisionStatus, int, float, str]:
         from castopt.core.davide_replan import tail_end

@@ -7,12 +7,12 @@ arrival at ``t0 + N h``. The controller asks it for the tensions of the next con
 impulses), for the part still ahead at a decision (:meth:`Plan.tail`, its first interval partly
 flown) and replaces that part by a corrected one (:meth:`Plan.with_tail`).
 
-The nominal is the grid optimum of :class:`castopt.models.davide_sqp.DavideSQP` (the angle
-free) seeded by the DAVIDE table (:class:`TableSeed`: the nearest entries turned by the target's
-bearing, the radial symmetry) and aimed at a goal *state* ``(p, v)``: the target's predicted
-position and velocity at the arrival. ``DavideSQP.solve_grid`` aims at rest; :func:`solve_goal`
-is the same staged active-set SQP (:func:`castopt.core.davide_sqp.sqp_solve`) with the goal
-velocity.
+The nominal (:meth:`TableSeed.nominal`) is a table entry, the optimum for a grid target turned
+by the aim's bearing (the radial symmetry), deformed to reach a goal *state* ``(p, v)``: the
+target's predicted position and velocity at the arrival. :func:`solve_goal` is the table-seeded
+alternative by the active-set SQP of :mod:`castopt.core.davide_sqp` (the minimum time, with a
+goal velocity), kept for the comparison of ``bench/bench_davide_loop.py``: from the table's
+corners it converges for fewer aims and takes longer (``docs/davide-closed-loop.md``).
 """
 
 from __future__ import annotations
@@ -25,12 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from castopt.core.davide_replan import RP_CONVERGED, replan, tail_states
 from castopt.core.davide_sqp import SQP_CONVERGED, program_states, sqp_solve
 from castopt.errors import ParameterError, TableError
 from castopt.lut.davide_seed import check_compatible
 from castopt.lut.spec import SPEC_DIR
 from castopt.lut.table import LookupTable
-from castopt.models.davide import attachment_points
+from castopt.models.davide import attachment_points, throw_state
 from castopt.models.davide_ocp import DavideMinTime, bearing
 from castopt.models.davide_sqp import DavideSQP
 
@@ -134,8 +135,6 @@ class Plan:
         if tl is None:
             return np.array([t]), np.asarray(x0, dtype=float)[None, :]
         k0, w, z = tl
-        from castopt.core.davide_replan import tail_states
-
         xs = tail_states(z, w, 1, np.asarray(x0, dtype=float), self.attach(geom.b), geom.m,
                          geom.g, np.zeros(3))
         tt = t + np.concatenate([[0.0], np.cumsum(w)]) * self.h
@@ -144,6 +143,25 @@ class Plan:
     def attach(self, b: float) -> np.ndarray:
         """Attachment points ``(3, 3)`` (rows) at the plan's platform angle."""
         return np.vstack([np.asarray(a, dtype=float) for a in attachment_points(self.alpha0, b)])
+
+
+@dataclass
+class Nominal:
+    """A nominal flight: tensions ``(N, 3)``, minimum time, throwing angle, and how its
+    deformation ended (``RP_*`` status of :func:`castopt.core.davide_replan.replan`)."""
+
+    u: np.ndarray
+    tf: float
+    alpha0: float
+    status: int
+    iterations: int
+    defect: float
+    wall_time: float
+
+    @property
+    def success(self) -> bool:
+        """True when the deformation converged."""
+        return self.status == RP_CONVERGED
 
 
 @dataclass
@@ -275,24 +293,33 @@ class TableSeed:
         c = self.corners(aim)
         return float(self._tf[c[0]]) if c else math.nan
 
-    def nominal(self, aim: np.ndarray, velocity: np.ndarray, warm: GoalSolve | None = None,
-                sqp: DavideSQP | None = None) -> tuple[GoalSolve | None, dict[str, Any]]:
-        """The grid optimum (angle free) from the throw to ``(aim, velocity)``.
+    def nominal(self, aim: np.ndarray, velocity: np.ndarray, warm: Nominal | None = None, *,
+                tf_weight: float = 1e2, penalty: float = 1e10, ctol: float = 1e-9,
+                max_iter: int = 20, qp_iter: int = 200) -> tuple[Nominal | None, dict[str, Any]]:
+        """The nominal flight from the throw to the goal state ``(aim, velocity)``.
 
-        ``warm``: a previous solve (a neighbouring aim) to start from; else the corners of the
-        aim's cell (the nearest one when their throwing angles agree, all of them otherwise,
-        the fastest converged one kept). ``sqp``: the solver (default: the problem's; e.g. one
-        with tighter tension bounds). Returns the solve (``None`` when none converged) and a
-        record of the seeds tried.
+        A table entry (the optimum for a grid target, turned to the aim's bearing: its
+        tensions, its minimum time and its throwing angle) is deformed to reach the goal: the
+        minimum-deviation program of :func:`castopt.core.davide_replan.replan` from the throw
+        state at the entry's angle (tensions and interval length free). The entries tried are
+        the corners of the aim's cell (clamped into the table's domain): the nearest one when
+        their throwing angles agree, all of them otherwise (the optimum's branch may change in
+        the cell), the fastest converged one kept. ``warm``: a previous nominal (a neighbouring
+        aim) deformed first. The deformation's weights are those of the closed loop's
+        correction (:class:`castopt.online.davide_controller.ReplanController`).
+
+        Returns the nominal (``None`` when no deformation converged) and a record of the
+        entries tried.
         """
         aim = np.asarray(aim, dtype=float)
         goal = np.r_[aim, np.asarray(velocity, dtype=float)]
-        sqp = sqp if sqp is not None else self.solver.sqp
         _, inside = self.query_point(aim)
         info: dict[str, Any] = {"inside_table": inside, "seeds": []}
+        opts = (tf_weight, penalty, ctol, max_iter, qp_iter)
         if warm is not None:
-            sol = solve_goal(sqp, goal, warm.u, warm.tf, warm.alpha0)
-            info["seeds"].append({"seed": "previous", "status": int(sol.status), "tf": sol.tf})
+            sol = self._deform(goal, warm.u, warm.tf, warm.alpha0, *opts)
+            info["seeds"].append({"seed": "previous", "status": sol.status, "tf": sol.tf,
+                                  "iterations": sol.iterations})
             if sol.success:
                 return sol, info
         beta = bearing(aim)
@@ -304,12 +331,48 @@ class TableSeed:
         for flat in corners:
             if spread <= BRANCH_SPREAD and best is not None:
                 break
-            sol = solve_goal(sqp, goal, self._u[flat], float(self._tf[flat]),
-                             beta + float(self._rel[flat]))
-            info["seeds"].append({"seed": int(flat), "status": int(sol.status), "tf": sol.tf})
+            sol = self._deform(goal, self._u[flat], float(self._tf[flat]),
+                               beta + float(self._rel[flat]), *opts)
+            i, j = np.unravel_index(flat, self.table.grid_shape)
+            info["seeds"].append({"seed": {"distance": float(self._axes[0][i]),
+                                           "height": float(self._axes[1][j])},
+                                  "status": sol.status, "tf": sol.tf,
+                                  "tf_entry": float(self._tf[flat]),
+                                  "iterations": sol.iterations})
             if sol.success and (best is None or sol.tf < best.tf):
                 best = sol
         return best, info
+
+    def _deform(self, goal: np.ndarray, u: np.ndarray, tf: float, alpha0: float,
+                tf_weight: float, penalty: float, ctol: float, max_iter: int,
+                qp_iter: int, restarts: int = 6) -> Nominal:
+        """Deform the program ``(u, tf)`` thrown at ``alpha0`` to reach ``goal``. A goal far from
+        the entry's (a target moving at 0.5 m/s) may stall the first deformation short of it:
+        each restart deforms the last program again (its own reference), up to ``restarts``
+        times, until the goal is reached."""
+        g = self.solver.geom
+        N = u.shape[0]
+        zref = np.r_[np.asarray(u, dtype=float).ravel(), tf / N]
+        w = np.ones(N)
+        attach = np.vstack([np.asarray(a, dtype=float) for a in attachment_points(alpha0, g.b)])
+        x0 = np.asarray(throw_state(alpha0, g), dtype=float)
+        t0 = time.perf_counter()
+        lo = np.r_[np.zeros(3 * N), 1e-4]
+        total, st, defect = 0, -1, math.inf
+        for _ in range(restarts + 1):
+            h = zref[-1]
+            wt = np.r_[np.full(3 * N, h), tf_weight * N ** 2]
+            hi = np.r_[np.full(3 * N, g.u_max), 4.0 * h]
+            z, st, it, d = replan(zref, wt, lo, hi, goal, w, 1, x0, attach, g.m, g.g,
+                                  np.zeros(3), penalty, ctol, max_iter, qp_iter)
+            total += int(it)
+            if not d < defect:  # no progress: stop
+                break
+            zref, defect = z, d
+            if st == RP_CONVERGED:
+                break
+        return Nominal(zref[:3 * N].reshape(N, 3).copy(), float(zref[3 * N] * N),
+                       float(alpha0), int(st), total, float(defect), time.perf_counter() - t0)
 
     def entry_plan(self, aim: np.ndarray) -> tuple[np.ndarray, float, float]:
         """The nearest valid entry of ``aim``'s cell turned to its bearing: ``(u, tf,

@@ -222,21 +222,30 @@ class DavideLoop:
         warm_up(self.controller)
         ctrl, cam, sc, dt = self.controller, self.camera, self.scenario, self.dt
         period, delay = cam.period, cam.delay
-        wall0 = _time.perf_counter()
+        clock = _time.perf_counter
+        wall0 = clock()
+        spent = {"camera": 0.0, "throw_decision": 0.0, "decisions": 0.0, "commands": 0.0,
+                 "plant": 0.0}
         meas_log: list[tuple[float, float, float, float, float, str]] = []
 
-        def log_meas(t: float, m: Any) -> None:
-            pos = m.as_array()
-            meas_log.append((t, m.stamp, *pos, m.status.value))
+        def measure(t: float, k: int | None = None) -> Any:
+            c0 = clock()
+            m = cam.frame(k) if k is not None else cam.measure(t)
+            spent["camera"] += clock() - c0
+            meas_log.append((t, m.stamp, *m.as_array(), m.status.value))
+            return m
 
         # 1-2: observation and throw decision
         for k in range(-self.pre_frames, 0):
             t_av = k * period + delay
-            m = cam.frame(k)
-            log_meas(t_av, m)
+            m = measure(t_av, k)
+            c0 = clock()
             ctrl.observe(t_av, m)
+            spent["decisions"] += clock() - c0
         t_decide = -period + delay
+        c0 = clock()
         alpha0 = ctrl.plan_throw(t_decide)
+        spent["throw_decision"] = clock() - c0
         geom = ctrl.geom
         attach = np.vstack([np.asarray(a, float) for a in attachment_points(alpha0, geom.b)])
         params = dp.plant_params(attach, geom.m, geom.g, geom.u_max, mass_error=sc.mass_error,
@@ -252,7 +261,6 @@ class DavideLoop:
         j = 0          # periods done
         t = 0.0
         k_frame = 0    # next frame to decide on
-        decided = []
         while True:
             arrival = ctrl.plan.arrival
             t_meas = math.ceil((k_frame * period + delay) / dt - 1e-9) * dt
@@ -260,8 +268,12 @@ class DavideLoop:
             n = max(0, int(math.floor((t_stop - t) / dt + 1e-9)))
             n = min(n, n_max - j)
             if n:
+                c0 = clock()
                 u = ctrl.commands(t, dt, n)
+                c1 = clock()
                 seg = dp.plant_run(x, u, dt, params, 1)
+                spent["commands"] += c1 - c0
+                spent["plant"] += clock() - c1
                 us[j:j + n] = u
                 xs[j + 1:j + n + 1] = seg[1:]
                 ts[j + 1:j + n + 1] = t + dt * np.arange(1, n + 1)
@@ -281,17 +293,18 @@ class DavideLoop:
                     xs[j], ts[j] = x, t
                 break
             if t >= t_meas - 1e-12:
-                m = cam.measure(t)
-                log_meas(t, m)
-                d = ctrl.decide(t, x, m)
-                if d is not None:
-                    decided.append(d)
+                m = measure(t)
+                c0 = clock()
+                ctrl.decide(t, x, m)
+                spent["decisions"] += clock() - c0
                 k_frame = cam.frame_index(t) + 1
-        wall = _time.perf_counter() - wall0
-        return self._result(ts[:j + 1], xs[:j + 1], us[:j], meas_log, wall, t_decide, params)
+        wall = clock() - wall0
+        return self._result(ts[:j + 1], xs[:j + 1], us[:j], meas_log, wall, t_decide, params,
+                            spent)
 
     def _result(self, ts: np.ndarray, xs: np.ndarray, us: np.ndarray, meas_log: list,
-                wall: float, t_decide: float, params: np.ndarray) -> DavideLoopResult:
+                wall: float, t_decide: float, params: np.ndarray,
+                spent: dict[str, float]) -> DavideLoopResult:
         ctrl, sc = self.controller, self.scenario
         true_p = self.target.positions(ts)
         true_v = self.target.velocities(ts)
@@ -337,6 +350,9 @@ class DavideLoop:
             "tensions_in_bounds": bool(np.all((us >= 0.0) & (us <= ctrl.u_max))) if us.size
             else True,
             "simulated_time": t_sim, "wall_time": wall, "dt": self.dt,
+            "wall_time_by_part": spent,
+            "real_time_factor_without_vision": (t_sim / (wall - spent["camera"])
+                                                if wall > spent["camera"] else math.inf),
         }
         log = {"t": ts, "x": xs, "u": us, "target": true_p, "target_velocity": true_v,
                "distance": dist, "relative_speed": rel, "params": params,

@@ -1,0 +1,304 @@
+"""Monte Carlo of the DAVIDE 3D closed loop: the closed loop beside its open-loop and re-solve
+baselines.
+
+Each trial draws (issue 16): a target at horizontal distance ``U[1.2, 1.8]`` m from the
+platform's axis, height ``U[-0.3, 0.3]`` m, bearing ``U[0, 2 pi)`` (its position at the throw);
+a velocity of speed ``U[0, 0.5]`` m/s in a direction uniform on the sphere (zero with
+``static``); camera noise ``U[2, 6]`` mm (3D, RMS per axis); the plant's mass and each
+coordinate of each attachment point off by ``U[-5, 5] %`` (of the mass and of the points' RMS
+radius); in half the trials a horizontal wind of ``U[0, 0.5]`` N in a uniform direction. Every
+controller flies the same scenario (the same frames: common random numbers, so differences
+between controllers are not sampling noise of the scenarios).
+
+Reported per controller: the catch rate with its 95 % Wilson interval, over all trials and by
+group (static / moving, with / without wind), the miss distribution, the arrival time over the
+nominal's, the compute time per decision (pooled over every decision of every trial: median,
+p99, max), the real-time factor, the decisions that kept the last plan. With ``reference``, the
+offline optimum (:func:`castopt.lut.davide_seed.optimum_from_table`, refined and checked) of each
+*static* target gives the arrival time's ratio to it. Trials run in a process pool.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+import numpy as np
+
+from castopt.errors import CastoptError, ParameterError
+from castopt.sim.montecarlo import wilson_interval
+
+CONTROLLERS = ("closed_loop", "open_loop", "resolve")
+#: Groups of trials a rate is reported for (key, row filter).
+GROUPS = (
+    ("all", lambda r: True),
+    ("static", lambda r: r["speed"] == 0.0),
+    ("moving", lambda r: r["speed"] > 0.0),
+    ("wind", lambda r: r["wind_N"] > 0.0),
+    ("no_wind", lambda r: r["wind_N"] == 0.0),
+)
+
+
+def sample_scenarios(n: int, seed: int = 0, *, static: bool = False,
+                     distance: tuple[float, float] = (1.2, 1.8),
+                     height: tuple[float, float] = (-0.3, 0.3), max_speed: float = 0.5,
+                     noise: tuple[float, float] = (0.002, 0.006), model_error: float = 0.05,
+                     max_wind: float = 0.5, p_wind: float = 0.5) -> list[dict[str, Any]]:
+    """The trial scenarios (plain dicts, reproducible from ``seed``)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        d = float(rng.uniform(*distance))
+        z = float(rng.uniform(*height))
+        b = float(rng.uniform(0.0, 2 * math.pi))
+        speed = float(rng.uniform(0.0, max_speed))
+        direction = rng.standard_normal(3)
+        direction /= np.linalg.norm(direction)
+        velocity = [0.0, 0.0, 0.0] if static else (speed * direction).tolist()
+        noise_m = float(rng.uniform(*noise))
+        mass_error = float(rng.uniform(-model_error, model_error))
+        attach_error = rng.uniform(-model_error, model_error, (3, 3)).tolist()
+        windy = bool(rng.random() < p_wind)
+        fw, hw = float(rng.uniform(0.0, max_wind)), float(rng.uniform(0.0, 2 * math.pi))
+        wind = [fw * math.cos(hw), fw * math.sin(hw)] if windy else [0.0, 0.0]
+        out.append({"trial": i, "target": [d * math.cos(b), d * math.sin(b), z],
+                    "velocity": velocity, "noise_m": noise_m, "mass_error": mass_error,
+                    "attach_error": attach_error, "wind": wind,
+                    "seed": int(rng.integers(0, 2 ** 31 - 1))})
+    return out
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(overrides: dict[str, str], table: str | None, reference: bool) -> None:
+    from castopt.models.davide_ocp import DavideMinTime
+    from castopt.online.davide_plan import TableSeed
+    from castopt.problems import load_problem_file
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    pf = load_problem_file("davide_3d", overrides)
+    solver = DavideMinTime.from_file(pf)
+    _WORKER["seed"] = TableSeed(solver, table)
+    _WORKER["reference"] = reference
+
+
+def run_trial(trial: dict[str, Any], controllers: tuple[str, ...] = CONTROLLERS,
+              pre_frames: int = 8, seed: Any = None,
+              reference: bool | None = None) -> list[dict[str, Any]]:
+    """One scenario flown by every controller; one row per controller."""
+    from castopt.online.davide_controller import make_controller
+    from castopt.sim.davide_loop import DavideLoop, DavideScenario
+
+    seed = seed if seed is not None else _WORKER["seed"]
+    reference = _WORKER.get("reference", False) if reference is None else reference
+    sc = DavideScenario(tuple(trial["target"]), tuple(trial["velocity"]), trial["noise_m"],
+                        trial["mass_error"], trial["attach_error"], tuple(trial["wind"]),
+                        trial["seed"])
+    base = {"trial": trial["trial"], "target": trial["target"], "speed": sc.speed,
+            "distance": float(math.hypot(*trial["target"][:2])), "height": trial["target"][2],
+            "noise_m": sc.noise_m, "mass_error": sc.mass_error,
+            "wind_N": float(math.hypot(*sc.wind))}
+    ref_tf = math.nan
+    ref_status = "not_run"
+    if reference and sc.speed == 0.0:
+        from castopt.lut.davide_seed import optimum_from_table
+
+        res = optimum_from_table(seed.solver, seed.table, np.asarray(sc.target))
+        ref_tf = res.result.tf if res.result.success else math.nan
+        ref_status = f"{res.result.status.value} ({res.source})"
+    rows = []
+    for name in controllers:
+        ctrl = make_controller(name, seed)
+        row = {**base, "controller": name, "reference_tf": ref_tf,
+               "reference_status": ref_status}
+        try:
+            r = DavideLoop(ctrl, sc, pre_frames=pre_frames).run()
+        except CastoptError as exc:  # e.g. every frame before the throw lost: no throw
+            row.update(thrown=False, caught=False, miss=math.inf, error=str(exc),
+                       compute_s=[])
+            rows.append(row)
+            continue
+        s = r.summary
+        comp = [d.compute_s for d in r.decisions if d.time >= 0.0 and d.compute_s > 0.0]
+        row.update(
+            thrown=True, caught=s["caught"], miss=s["miss"], arrival=s["arrival_time"],
+            nominal_tf=s["nominal_tf"], decisions=s["decisions"], compute_s=comp,
+            throw_decision_s=s["throw_decision_compute_s"],
+            real_time_factor=s["real_time_factor"],
+            real_time_factor_without_vision=s["real_time_factor_without_vision"],
+            failures=s["failures"], holds=s["holds"], lost=s["lost"],
+            statuses=s["statuses"], ended=s["ended"],
+            relative_speed_at_miss=s["relative_speed_at_miss"],
+            tensions_ok=bool(s["tensions_finite"] and s["tensions_in_bounds"]))
+        rows.append(row)
+    return rows
+
+
+def _run_batch(batch: list[dict[str, Any]], controllers: tuple[str, ...],
+               pre_frames: int) -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    for tr in batch:
+        out.extend(run_trial(tr, controllers, pre_frames))
+    return out
+
+
+def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
+                   controllers: tuple[str, ...] = CONTROLLERS, *, static: bool = False,
+                   pre_frames: int = 8, reference: bool = False,
+                   overrides: dict[str, str] | None = None, table: str | None = None,
+                   progress: bool = True) -> dict[str, Any]:
+    """Run the study; returns ``{"rows": [...], "summary": {...}, "wall_time": s, ...}``.
+
+    Parameters
+    ----------
+    trials, seed
+        Number of scenarios and their seed.
+    workers
+        Processes (None: all cores; 1: in this process).
+    controllers
+        Some of :data:`CONTROLLERS`, each once.
+    static
+        Static targets (speed 0) instead of the moving ones.
+    pre_frames
+        Frames seen before the throw (:class:`~castopt.sim.davide_loop.DavideLoop`).
+    reference
+        Solve the offline optimum of each static target (about a second each).
+    overrides, table
+        ``--set`` overrides of ``davide_3d`` and the DAVIDE table (default ``lut/davide.h5``).
+    progress
+        A progress bar on stderr.
+    """
+    if int(trials) != trials or trials < 1:
+        raise ParameterError("trials", f"must be an integer >= 1, got {trials}")
+    if int(seed) != seed or seed < 0:
+        raise ParameterError("seed", f"must be an integer >= 0, got {seed}")
+    if workers is not None and (int(workers) != workers or workers < 1):
+        raise ParameterError("workers", f"must be an integer >= 1 or None (all cores), got "
+                             f"{workers}")
+    unknown = [c for c in controllers if c not in CONTROLLERS]
+    if unknown or not controllers:
+        raise ParameterError("controllers", f"unknown {unknown or 'none given'}; expected some "
+                             f"of {CONTROLLERS}")
+    if len(set(controllers)) != len(controllers):
+        raise ParameterError("controllers", f"{list(controllers)} names a controller twice; "
+                             "each runs once per trial")
+    if not (isinstance(pre_frames, int) and 1 <= pre_frames <= 64):
+        raise ParameterError("pre_frames", f"got {pre_frames!r}, expected an integer in "
+                             "[1, 64]")
+    overrides = overrides or {}
+    scen = sample_scenarios(int(trials), int(seed), static=static)
+    workers = int(workers or os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=trials, desc="montecarlo davide", unit="trial", file=sys.stderr,
+                   leave=False, delay=1.0)
+    if workers <= 1:
+        _init_worker(overrides, table, reference)
+        for tr in scen:
+            rows.extend(run_trial(tr, controllers, pre_frames))
+            if bar:
+                bar.update(1)
+    else:
+        chunk = max(1, min(10, trials // (4 * workers) or 1))
+        batches = [scen[i:i + chunk] for i in range(0, trials, chunk)]
+        with ProcessPoolExecutor(workers, initializer=_init_worker,
+                                 initargs=(overrides, table, reference)) as ex:
+            futs = {ex.submit(_run_batch, b, controllers, pre_frames): len(b) for b in batches}
+            for f in as_completed(futs):
+                rows.extend(f.result())
+                if bar:
+                    bar.update(futs[f])
+    if bar:
+        bar.close()
+    wall = time.perf_counter() - t0
+    rows.sort(key=lambda r: (r["trial"], controllers.index(r["controller"])))
+    return {"rows": rows, "summary": summarise(rows, controllers), "wall_time": wall,
+            "trials": int(trials), "seed": int(seed), "workers": workers, "static": static,
+            "pre_frames": pre_frames, "reference": reference}
+
+
+def _stats(values: list[float] | np.ndarray, *qs: tuple[str, float]) -> dict[str, float]:
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return {k: float(np.percentile(v, q)) if v.size else math.nan for k, q in qs}
+
+
+def summarise(rows: list[dict[str, Any]], controllers: tuple[str, ...]) -> dict[str, Any]:
+    """Per controller: catch rates with Wilson intervals by group, the miss and arrival-time
+    distributions, the compute time per decision, the real-time factor, the holds."""
+    out: dict[str, Any] = {}
+    for name in controllers:
+        rs = [r for r in rows if r["controller"] == name]
+        entry: dict[str, Any] = {"groups": {}}
+        for key, keep in GROUPS:
+            sel = [r for r in rs if keep(r)]
+            k = sum(bool(r["caught"]) for r in sel)
+            lo, hi = wilson_interval(k, len(sel))
+            entry["groups"][key] = {"n": len(sel), "caught": k,
+                                    "rate": k / len(sel) if sel else math.nan, "ci95": [lo, hi]}
+        entry["success"] = entry["groups"]["all"]["rate"]
+        entry["ci95"] = entry["groups"]["all"]["ci95"]
+        thrown = [r for r in rs if r.get("thrown")]
+        entry["miss_m"] = _stats([r["miss"] for r in thrown], ("median", 50), ("p90", 90),
+                                 ("p99", 99), ("max", 100))
+        entry["arrival_over_nominal"] = _stats(
+            [r["arrival"] / r["nominal_tf"] for r in thrown], ("median", 50), ("p90", 90),
+            ("max", 100))
+        ref = [r["arrival"] / r["reference_tf"] - 1.0 for r in thrown
+               if math.isfinite(r.get("reference_tf", math.nan))]
+        entry["arrival_vs_reference"] = {
+            "n": len(ref), **_stats(np.abs(ref), ("median_abs", 50), ("max_abs", 100)),
+            "within_2_percent": int(sum(abs(v) <= 0.02 for v in ref))}
+        comp = np.concatenate([np.asarray(r["compute_s"], dtype=float) for r in thrown]) \
+            if thrown else np.zeros(0)
+        entry["compute_per_decision_s"] = {"n": int(comp.size),
+                                           **_stats(comp, ("median", 50), ("p99", 99),
+                                                    ("max", 100))}
+        entry["throw_decision_s"] = _stats([r["throw_decision_s"] for r in thrown],
+                                           ("median", 50), ("max", 100))
+        entry["real_time_factor"] = _stats([r["real_time_factor"] for r in thrown],
+                                           ("median", 50), ("min", 0))
+        entry["real_time_factor_without_vision"] = _stats(
+            [r["real_time_factor_without_vision"] for r in thrown], ("median", 50), ("min", 0))
+        entry["decisions"] = int(sum(r["decisions"] for r in thrown))
+        entry["failed_corrections"] = int(sum(r["failures"] for r in thrown))
+        entry["held_measurements"] = int(sum(r["holds"] for r in thrown))
+        entry["not_thrown"] = len(rs) - len(thrown)
+        entry["tensions_always_in_bounds"] = bool(all(r["tensions_ok"] for r in thrown))
+        out[name] = entry
+    return out
+
+
+def markdown_table(result: dict[str, Any]) -> str:
+    """The study's table (Markdown): catch rates with 95 % Wilson intervals, misses, compute."""
+    s = result["summary"]
+    cols = ("all", "static", "moving", "wind", "no_wind")
+
+    def cell(e: dict) -> str:
+        if not e["n"]:
+            return "-"
+        return (f"{100 * e['rate']:.1f}% ({e['caught']}/{e['n']}) "
+                f"[{100 * e['ci95'][0]:.1f}, {100 * e['ci95'][1]:.1f}]")
+
+    lines = ["| controller | " + " | ".join(f"caught: {c}" for c in cols)
+             + " | miss median [mm] | miss p90 [mm] | arrival / nominal (median) | "
+               "compute per decision median / p99 [ms] | real-time factor (median) |",
+             "|" + "---|" * (len(cols) + 6)]
+    for name, e in s.items():
+        g = e["groups"]
+        c = e["compute_per_decision_s"]
+        lines.append(
+            f"| {name} | " + " | ".join(cell(g[k]) for k in cols)
+            + f" | {1e3 * e['miss_m']['median']:.1f} | {1e3 * e['miss_m']['p90']:.1f} | "
+              f"{e['arrival_over_nominal']['median']:.3f} | {1e3 * c['median']:.2f} / "
+              f"{1e3 * c['p99']:.2f} | {e['real_time_factor']['median']:.0f} |")
+    return "\n".join(lines)
