@@ -2,6 +2,9 @@
 
 Writes ``montecarlo.md`` (table), ``montecarlo.json`` (every trial and the summary) and
 ``montecarlo.png`` (miss CDF, success rates with 95 % Wilson intervals) to ``--out``.
+
+``castopt montecarlo davide --trials N``: the DAVIDE 3D closed loop beside its baselines
+(:mod:`castopt.commands.montecarlo_davide`).
 """
 
 from __future__ import annotations
@@ -28,6 +31,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument("--no-oracle", action="store_true",
                    help="skip the oracle (the offline optimal-control solve per trial)")
     p.set_defaults(func=run, text=text)
+    from castopt.commands import montecarlo_davide
+
+    montecarlo_davide.register(p, common)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:

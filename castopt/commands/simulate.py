@@ -8,6 +8,9 @@ miss distance, whether the target was caught, the throw plan and the reachable i
 throw, the phase times, the wall time and the real-time factor. With ``--out`` it writes the log
 (``closed_loop.npz``) and the figures ``fig15.png``/``fig16.png`` (impulse) or
 ``fig17.png``/``fig18.png`` (continuous controllers).
+
+``castopt simulate davide --target X Y Z ...``: the DAVIDE 3D closed loop
+(:mod:`castopt.commands.simulate_davide`).
 """
 
 from __future__ import annotations
@@ -64,6 +67,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     planar.add_argument("--catch-radius", type=float, default=None,
                         help="catch radius [m] (default steering.catch_radius)")
     planar.set_defaults(func=run_planar, text=text_planar)
+    from castopt.commands import simulate_davide
+
+    simulate_davide.register(systems, common)
 
 
 def _check_options(args: argparse.Namespace) -> None:

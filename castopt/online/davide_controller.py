@@ -85,8 +85,9 @@ class DavideDecision:
         Goal position and velocity of the plan after the decision ``(3,)`` [m, m/s].
     arrival
         Planned arrival time after the decision [s].
-    compute_s
-        Wall-clock seconds of the decision (filter, aim, plan).
+    compute_s, compute_cpu_s
+        Wall-clock and CPU seconds of the decision (filter, aim, plan): on a shared machine
+        the wall clock also counts the time the process waited for a core.
     iterations
         Solver iterations (Gauss-Newton, SQP or IPOPT).
     defect
@@ -108,6 +109,7 @@ class DavideDecision:
     defect: float = math.nan
     force: tuple[float, float, float] = (0.0, 0.0, 0.0)
     detail: str = ""
+    compute_cpu_s: float = math.nan
 
     @property
     def status_text(self) -> str:
@@ -119,8 +121,18 @@ class DavideDecision:
         return {"t": self.time, "stamp": self.stamp, "status": self.status_text,
                 "aim": list(self.aim), "velocity": list(self.velocity),
                 "arrival": self.arrival, "compute_s": self.compute_s,
+                "compute_cpu_s": self.compute_cpu_s,
                 "iterations": self.iterations, "defect": self.defect,
                 "force": list(self.force), "detail": self.detail}
+
+
+def _clock() -> tuple[float, float]:
+    return _time.perf_counter(), _time.thread_time()
+
+
+def _since(t0: tuple[float, float]) -> tuple[float, float]:
+    """Wall-clock and CPU (this thread's) seconds since ``t0 = _clock()``."""
+    return _time.perf_counter() - t0[0], _time.thread_time() - t0[1]
 
 
 def _check(name: str, value: float, lo: float, hi: float, unit: str) -> float:
@@ -246,7 +258,7 @@ class DavideControllerBase:
         if not self.filter.initialised:
             raise ParameterError("measurements", "the target was not measured before the throw "
                                  "(every frame lost): no throw can be planned")
-        t0 = _time.perf_counter()
+        t0 = _clock()
         aim, vel = self._goal_of(max(time, self.filter.t))
         T = self.seed.entry_tf(aim)
         T = T if math.isfinite(T) else 1.0
@@ -285,7 +297,7 @@ class DavideControllerBase:
         self.status = status
         self.throw_info = {"aim": aim.tolist(), "velocity": vel.tolist(), "tf": tf,
                            "alpha0": self.alpha0, **info}
-        self._record(time, self.filter.t, status, _time.perf_counter() - t0, iters, defect,
+        self._record(time, self.filter.t, status, _since(t0), iters, defect,
                      detail)
         self._start(time)
         return self.alpha0
@@ -304,7 +316,7 @@ class DavideControllerBase:
             raise ParameterError("controller", "plan_throw() first: no plan yet")
         if not self._new(meas):
             return None
-        t0 = _time.perf_counter()
+        t0 = _clock()
         pos, why = self._usable(meas)
         x = np.asarray(state, dtype=float).reshape(-1)
         raw = getattr(meas, "stamp", None)
@@ -313,17 +325,17 @@ class DavideControllerBase:
                                                               and abs(time) < 1e9):
             self.holds += 1
             self.status = S.STATE_NAN_HOLD
-            return self._record(time, stamp, self.status, _time.perf_counter() - t0)
+            return self._record(time, stamp, self.status, _since(t0))
         if pos is None:
             self.holds += 1
             self.lost += why == S.TARGET_LOST
             self.status = why
             self._observe_state(time, x)
-            return self._record(time, stamp, self.status, _time.perf_counter() - t0)
+            return self._record(time, stamp, self.status, _since(t0))
         self.filter.update(float(meas.stamp), pos)
         status, iters, defect, detail = self._replan(time, x)
         self.status = status
-        return self._record(time, stamp, status, _time.perf_counter() - t0, iters, defect,
+        return self._record(time, stamp, status, _since(t0), iters, defect,
                             detail)
 
     def _observe_state(self, time: float, x: np.ndarray) -> None:
@@ -332,15 +344,16 @@ class DavideControllerBase:
     def _replan(self, time: float, x: np.ndarray) -> tuple[DecisionStatus, int, float, str]:
         raise NotImplementedError
 
-    def _record(self, time: float, stamp: float, status: DecisionStatus, compute: float,
-                iterations: int = 0, defect: float = math.nan,
+    def _record(self, time: float, stamp: float, status: DecisionStatus,
+                compute: tuple[float, float], iterations: int = 0, defect: float = math.nan,
                 detail: str = "") -> DavideDecision:
         p = self.plan
         goal = p.goal if p is not None else np.full(6, np.nan)
         rec = DavideDecision(float(time), float(stamp), status, tuple(map(float, goal[:3])),
                              tuple(map(float, goal[3:])),
-                             p.arrival if p is not None else math.nan, compute, int(iterations),
-                             float(defect), tuple(map(float, self.force)), detail)
+                             p.arrival if p is not None else math.nan, compute[0],
+                             int(iterations), float(defect), tuple(map(float, self.force)),
+                             detail, compute[1])
         self.history.append(rec)
         return rec
 

@@ -144,7 +144,7 @@ def warm_up(controller: Any) -> None:
     correction, the SQP of the nominal."""
     if _WARM[0]:
         return
-    from castopt.core.davide_replan import replan
+    from castopt.core.davide_replan import interval_sensitivity, replan, tail_end, tail_states
 
     g = controller.geom
     att = np.vstack([np.asarray(a, float) for a in attachment_points(0.3, g.b)])
@@ -155,6 +155,10 @@ def warm_up(controller: Any) -> None:
     z = np.r_[np.full(6, 5.0), 0.05]
     replan(z, np.ones(7), np.r_[np.zeros(6), 1e-4], np.r_[np.full(6, 10.0), 1.0],
            np.r_[x[:3] + 0.01, x[3:]], w, 1, x, att, g.m, g.g, np.zeros(3), 1e8, 1e-8, 2, 5)
+    tail_end(z, w, 1, x, att, g.m, g.g, np.zeros(3), np.zeros((6, 7)), False)
+    tail_states(z, w, 1, x, att, g.m, g.g, np.zeros(3))
+    interval_sensitivity(x, np.zeros((4, 3)), 1e-3, params, np.arange(3, dtype=np.int64),
+                         1e-6, 2)
     _WARM[0] = True
 
 
@@ -224,6 +228,7 @@ class DavideLoop:
         period, delay = cam.period, cam.delay
         clock = _time.perf_counter
         wall0 = clock()
+        cpu0 = _time.thread_time()
         spent = {"camera": 0.0, "throw_decision": 0.0, "decisions": 0.0, "commands": 0.0,
                  "plant": 0.0}
         meas_log: list[tuple[float, float, float, float, float, str]] = []
@@ -299,6 +304,7 @@ class DavideLoop:
                 spent["decisions"] += clock() - c0
                 k_frame = cam.frame_index(t) + 1
         wall = clock() - wall0
+        spent["cpu"] = _time.thread_time() - cpu0
         return self._result(ts[:j + 1], xs[:j + 1], us[:j], meas_log, wall, t_decide, params,
                             spent)
 
@@ -316,6 +322,7 @@ class DavideLoop:
         hist = list(ctrl.history)
         after = [d for d in hist if d.time >= 0.0]
         comp = np.array([d.compute_s for d in after if d.compute_s > 0.0])
+        cpu = np.array([d.compute_cpu_s for d in after if d.compute_s > 0.0])
         statuses: dict[str, int] = {}
         for d in after:
             statuses[d.status_text] = statuses.get(d.status_text, 0) + 1
@@ -345,6 +352,10 @@ class DavideLoop:
                 "median": float(np.median(comp)) if comp.size else math.nan,
                 "p99": float(np.percentile(comp, 99)) if comp.size else math.nan,
                 "max": float(np.max(comp)) if comp.size else math.nan},
+            "decision_cpu_s": {
+                "median": float(np.median(cpu)) if cpu.size else math.nan,
+                "p99": float(np.percentile(cpu, 99)) if cpu.size else math.nan,
+                "max": float(np.max(cpu)) if cpu.size else math.nan},
             "throw_decision_compute_s": hist[0].compute_s if hist else math.nan,
             "tensions_finite": bool(np.all(fin)),
             "tensions_in_bounds": bool(np.all((us >= 0.0) & (us <= ctrl.u_max))) if us.size
@@ -353,6 +364,7 @@ class DavideLoop:
             "wall_time_by_part": spent,
             "real_time_factor_without_vision": (t_sim / (wall - spent["camera"])
                                                 if wall > spent["camera"] else math.inf),
+            "real_time_factor_cpu": t_sim / spent["cpu"] if spent["cpu"] > 0 else math.inf,
         }
         log = {"t": ts, "x": xs, "u": us, "target": true_p, "target_velocity": true_v,
                "distance": dist, "relative_speed": rel, "params": params,

@@ -120,17 +120,21 @@ def run_trial(trial: dict[str, Any], controllers: tuple[str, ...] = CONTROLLERS,
             r = DavideLoop(ctrl, sc, pre_frames=pre_frames).run()
         except CastoptError as exc:  # e.g. every frame before the throw lost: no throw
             row.update(thrown=False, caught=False, miss=math.inf, error=str(exc),
-                       compute_s=[])
+                       compute_s=[], compute_cpu_s=[])
             rows.append(row)
             continue
         s = r.summary
-        comp = [d.compute_s for d in r.decisions if d.time >= 0.0 and d.compute_s > 0.0]
+        after = [d for d in r.decisions if d.time >= 0.0 and d.compute_s > 0.0]
+        comp = [d.compute_s for d in after]
+        cpu = [d.compute_cpu_s for d in after]
         row.update(
             thrown=True, caught=s["caught"], miss=s["miss"], arrival=s["arrival_time"],
             nominal_tf=s["nominal_tf"], decisions=s["decisions"], compute_s=comp,
+            compute_cpu_s=cpu,
             throw_decision_s=s["throw_decision_compute_s"],
             real_time_factor=s["real_time_factor"],
             real_time_factor_without_vision=s["real_time_factor_without_vision"],
+            real_time_factor_cpu=s["real_time_factor_cpu"],
             failures=s["failures"], holds=s["holds"], lost=s["lost"],
             statuses=s["statuses"], ended=s["ended"],
             relative_speed_at_miss=s["relative_speed_at_miss"],
@@ -263,12 +267,17 @@ def summarise(rows: list[dict[str, Any]], controllers: tuple[str, ...]) -> dict[
         entry["compute_per_decision_s"] = {"n": int(comp.size),
                                            **_stats(comp, ("median", 50), ("p99", 99),
                                                     ("max", 100))}
+        cpu = np.concatenate([np.asarray(r["compute_cpu_s"], dtype=float) for r in thrown]) \
+            if thrown else np.zeros(0)
+        entry["cpu_per_decision_s"] = _stats(cpu, ("median", 50), ("p99", 99), ("max", 100))
         entry["throw_decision_s"] = _stats([r["throw_decision_s"] for r in thrown],
                                            ("median", 50), ("max", 100))
         entry["real_time_factor"] = _stats([r["real_time_factor"] for r in thrown],
                                            ("median", 50), ("min", 0))
         entry["real_time_factor_without_vision"] = _stats(
             [r["real_time_factor_without_vision"] for r in thrown], ("median", 50), ("min", 0))
+        entry["real_time_factor_cpu"] = _stats([r["real_time_factor_cpu"] for r in thrown],
+                                               ("median", 50), ("min", 0))
         entry["decisions"] = int(sum(r["decisions"] for r in thrown))
         entry["failed_corrections"] = int(sum(r["failures"] for r in thrown))
         entry["held_measurements"] = int(sum(r["holds"] for r in thrown))
