@@ -95,7 +95,7 @@ def _leaf_and_group_parsers() -> tuple[list[argparse.ArgumentParser],
 def test_every_command_and_group_takes_quiet_and_verbose():
     leaves, groups = _leaf_and_group_parsers()
     assert len(leaves) >= 11 and {g.prog for g in groups} == {
-        "castopt solve", "castopt lut", "castopt simulate"}
+        "castopt solve", "castopt lut", "castopt simulate", "castopt montecarlo"}
     for p in leaves + groups:
         for option in ("--quiet", "-q", "--verbose", "-v", "--no-progress"):
             assert option in p._option_string_actions, (p.prog, option)
