@@ -82,7 +82,9 @@ def box_qp(zref: np.ndarray, w: np.ndarray, J: np.ndarray, b: np.ndarray, lo: np
     constraint ``J y = b`` may be out of the box's reach); for a reachable ``b`` the residual
     is ``O(1/rho)``. Semismooth Newton on the dual (six multipliers ``lam = rho (J y - b)``,
     strictly concave dual), started from ``lam`` (updated in place); the solution is written
-    to ``y``. Returns ``(converged, iterations, |gradient of the dual|_inf)``.
+    to ``y``. Converged: the dual gradient within ``tol`` times ``max(1, |b|, |lam| / rho)``
+    (the magnitude of its terms: large when ``b`` is far out of reach, and its rounding floor
+    with them). Returns ``(converged, iterations, |gradient of the dual|_inf)``.
     """
     n = zref.shape[0]
     winv = np.empty(n)
@@ -98,11 +100,15 @@ def box_qp(zref: np.ndarray, w: np.ndarray, J: np.ndarray, b: np.ndarray, lo: np
     it = 0
     for it in range(max_iter + 1):
         res = 0.0
+        scale = 0.0
         for a in range(6):
             res = max(res, abs(F[a]))
+            scale = max(scale, abs(b[a]), abs(lam[a]) / rho)
         if not math.isfinite(res):
             return False, it, res
-        if res <= tol:
+        # relative to the terms the gradient is the difference of (b, lam / rho): far out of
+        # reach they are large and the gradient's rounding floor with them
+        if res <= tol * max(1.0, scale):
             return True, it, res
         if it == max_iter:
             break
@@ -137,6 +143,15 @@ def box_qp(zref: np.ndarray, w: np.ndarray, J: np.ndarray, b: np.ndarray, lo: np
             if qt >= q + 1e-4 * t * slope:
                 accepted = True
                 break
+            if t == 1.0:
+                # near the optimum the dual's increase is below its rounding: take the Newton
+                # step when it lowers the gradient
+                rt = 0.0
+                for a in range(6):
+                    rt = max(rt, abs(Ft[a]))
+                if rt < res:
+                    accepted = True
+                    break
             t *= 0.5
         if not accepted:
             return False, it, res
