@@ -34,6 +34,10 @@ def register(montecarlo: argparse.ArgumentParser, common: argparse.ArgumentParse
     p.add_argument("--controllers", default="closed_loop,open_loop,resolve",
                    help="comma-separated controllers")
     p.add_argument("--static", action="store_true", help="static targets (speed 0)")
+    p.add_argument("--model-error", type=float, default=0.05,
+                   help="bound of the plant's relative mass and attachment-point errors")
+    p.add_argument("--max-wind", type=float, default=0.5,
+                   help="largest wind [N] (blowing in half the trials)")
     p.add_argument("--reference", action="store_true",
                    help="with --static: solve each target's offline optimum and compare the "
                    "arrival times with it")
@@ -71,7 +75,12 @@ def run_davide(args: argparse.Namespace) -> dict[str, Any]:
         raise ParameterError("--controllers", f"{list(ctrls)} names a controller twice")
     overrides = parse_overrides(args.set)
     d = output_dir(args.out) if args.out is not None else None  # before the trials
+    from castopt.commands._util import check_range
+
+    check_range("--model-error", args.model_error, 0.0, 0.2)
+    check_range("--max-wind", args.max_wind, 0.0, 10.0, unit="N")
     res = run_montecarlo(args.trials, args.seed, args.workers, ctrls, static=args.static,
+                         model_error=args.model_error, max_wind=args.max_wind,
                          pre_frames=args.pre_frames, reference=args.reference,
                          overrides=overrides, table=args.table, progress=enabled(args))
     words = getattr(args, "invocation", sys.argv[1:])
@@ -80,14 +89,16 @@ def run_davide(args: argparse.Namespace) -> dict[str, Any]:
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     summary = res["summary"]
     out = {"trials": res["trials"], "seed": res["seed"], "workers": res["workers"],
-           "static": res["static"], "pre_frames": res["pre_frames"],
+           "static": res["static"], "model_error": res["model_error"],
+           "max_wind": res["max_wind"], "pre_frames": res["pre_frames"],
            "wall_time_s": res["wall_time"], "load_average": list(load), "command": command,
            "success": {k: e["success"] for k, e in summary.items()},
            "ci95": {k: e["ci95"] for k, e in summary.items()}, "summary": summary}
     if d is not None:
         (d / "montecarlo_davide.md").write_text(
             f"Command: `{command}`\n\n{res['trials']} trials"
-            f"{' (static targets)' if res['static'] else ''}, {res['workers']} workers, "
+            f"{' (static targets)' if res['static'] else ''}, model error "
+            f"{res['model_error']:g}, wind up to {res['max_wind']:g} N, {res['workers']} workers, "
             f"{res['wall_time']:.1f} s (load average {load[0]:.2f}).\n\n"
             "Cells: rate (caught/n) [95% Wilson interval].\n\n"
             f"{table}\n")

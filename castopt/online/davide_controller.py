@@ -423,7 +423,7 @@ class _Estimating(DavideControllerBase):
     #: Estimated entries of the plant's parameter vector: mass, force, attachment points.
     _THETA = np.array([dp.MASS, 12, 13, 14, *range(9)], dtype=np.int64)
 
-    def __init__(self, seed: TableSeed, *, freeze_time: float = 0.1, estimate: bool = True,
+    def __init__(self, seed: TableSeed, *, freeze_time: float = 0.3, estimate: bool = True,
                  mass_prior: float = 0.1, force_prior: float = 1.0, attach_prior: float = 0.03,
                  residual_sigma: tuple[float, float] = (1e-4, 1e-3), **kwargs: Any) -> None:
         super().__init__(seed, **kwargs)

@@ -187,7 +187,7 @@ class DavideLoop:
         target's bearing at the throw).
     """
 
-    def __init__(self, controller: Any, scenario: DavideScenario, *, pre_frames: int = 4,
+    def __init__(self, controller: Any, scenario: DavideScenario, *, pre_frames: int = 8,
                  dt: float = 1e-3, catch_radius: float = CATCH_RADIUS,
                  relative_speed: float = RELATIVE_SPEED, t_max: float = 3.0,
                  render: bool = False, rig: StereoRig | None = None) -> None:

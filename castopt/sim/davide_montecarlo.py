@@ -153,6 +153,7 @@ def _run_batch(batch: list[dict[str, Any]], controllers: tuple[str, ...],
 
 def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
                    controllers: tuple[str, ...] = CONTROLLERS, *, static: bool = False,
+                   model_error: float = 0.05, max_wind: float = 0.5,
                    pre_frames: int = 8, reference: bool = False,
                    overrides: dict[str, str] | None = None, table: str | None = None,
                    progress: bool = True) -> dict[str, Any]:
@@ -168,6 +169,8 @@ def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
         Some of :data:`CONTROLLERS`, each once.
     static
         Static targets (speed 0) instead of the moving ones.
+    model_error, max_wind
+        Bound of the relative mass and attachment errors (0.05) and of the wind (0.5 N).
     pre_frames
         Frames seen before the throw (:class:`~castopt.sim.davide_loop.DavideLoop`).
     reference
@@ -194,8 +197,14 @@ def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
     if not (isinstance(pre_frames, int) and 1 <= pre_frames <= 64):
         raise ParameterError("pre_frames", f"got {pre_frames!r}, expected an integer in "
                              "[1, 64]")
+    if not (math.isfinite(model_error) and 0.0 <= model_error <= 0.2):
+        raise ParameterError("model_error", f"got {model_error!r}, expected a relative error "
+                             "in [0, 0.2]")
+    if not (math.isfinite(max_wind) and 0.0 <= max_wind <= 10.0):
+        raise ParameterError("max_wind", f"got {max_wind!r}, expected a force in [0, 10] N")
     overrides = overrides or {}
-    scen = sample_scenarios(int(trials), int(seed), static=static)
+    scen = sample_scenarios(int(trials), int(seed), static=static, model_error=model_error,
+                            max_wind=max_wind)
     workers = int(workers or os.cpu_count() or 1)
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
@@ -227,6 +236,7 @@ def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
     rows.sort(key=lambda r: (r["trial"], controllers.index(r["controller"])))
     return {"rows": rows, "summary": summarise(rows, controllers), "wall_time": wall,
             "trials": int(trials), "seed": int(seed), "workers": workers, "static": static,
+            "model_error": model_error, "max_wind": max_wind,
             "pre_frames": pre_frames, "reference": reference}
 
 
