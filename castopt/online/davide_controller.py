@@ -265,7 +265,7 @@ class DavideControllerBase:
         sol, warm, info, iters = None, None, {}, 0
         for _ in range(self.passes + 1):
             aim, vel = self._goal_of(T)
-            sol, info = self.seed.nominal(aim, vel, warm, **self._nominal_options())
+            sol, info = self.seed.nominal(aim, vel, warm)
             if sol is None:
                 break
             iters += sol.iterations
@@ -305,9 +305,6 @@ class DavideControllerBase:
     def _start(self, time: float) -> None:
         """Hook: the throw is decided."""
 
-    def _nominal_options(self) -> dict[str, Any]:
-        """Options of the nominal's deformation (:meth:`TableSeed.nominal`)."""
-        return {}
 
     # ------------------------------------------------------------------ after the throw
     def decide(self, time: float, state: np.ndarray, meas: Any) -> DavideDecision | None:
@@ -529,7 +526,7 @@ class ReplanController(_Estimating):
 
     name = "closed_loop"
 
-    def __init__(self, seed: TableSeed, *, tf_weight: float = 1e2, penalty: float = 1e10,
+    def __init__(self, seed: TableSeed, *, tf_weight: float = 1e5, penalty: float = 1e10,
                  ctol: float = 1e-6, max_iter: int = 10, qp_iter: int = 200,
                  **kwargs: Any) -> None:
         super().__init__(seed, **kwargs)
@@ -538,10 +535,6 @@ class ReplanController(_Estimating):
         self.ctol = _check("ctol", ctol, 1e-14, 1e-2, "")
         self.max_iter = int(_check("max_iter", max_iter, 1, 1000, ""))
         self.qp_iter = int(_check("qp_iter", qp_iter, 1, 10000, ""))
-
-    def _nominal_options(self) -> dict[str, Any]:
-        return {"tf_weight": self.tf_weight, "penalty": self.penalty,
-                "qp_iter": self.qp_iter}
 
     def _correct(self, time: float, x: np.ndarray) -> tuple[DecisionStatus, int, float, str]:
         from castopt.core.davide_replan import tail_end

@@ -305,8 +305,8 @@ class TableSeed:
         the corners of the aim's cell (clamped into the table's domain): the nearest one when
         their throwing angles agree, all of them otherwise (the optimum's branch may change in
         the cell), the fastest converged one kept. ``warm``: a previous nominal (a neighbouring
-        aim) deformed first. The deformation's weights are those of the closed loop's
-        correction (:class:`castopt.online.davide_controller.ReplanController`).
+        aim) deformed first. The arrival time is cheap in the deformation (``tf_weight``): the
+        nominal's time follows its goal (the closed loop's corrections hold it more firmly).
 
         Returns the nominal (``None`` when no deformation converged) and a record of the
         entries tried.
