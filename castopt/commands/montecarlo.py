@@ -6,6 +6,9 @@ Writes ``montecarlo.md`` (table), ``montecarlo.json`` (every trial and the summa
 redraws ``montecarlo.png``, and it has the sidecar keys of :func:`castopt.figures.save.save_figure`
 (``figure``, ``castopt_version``, ``created``, the figure's facts). It is strict JSON
 (non-finite numbers are ``null``).
+
+``castopt montecarlo davide --trials N``: the DAVIDE 3D closed loop beside its baselines
+(:mod:`castopt.commands.montecarlo_davide`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ def register(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
     p.add_argument("--no-oracle", action="store_true",
                    help="skip the oracle (the offline optimal-control solve per trial)")
     p.set_defaults(func=run, text=text)
+    from castopt.commands import montecarlo_davide
+
+    montecarlo_davide.register(p, common)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
