@@ -267,6 +267,56 @@ notebook("06_vision.ipynb", [
     ("code", "from castopt.figures import fig14\n\nfig14.make(quick=True);"),
 ])
 
+notebook("07_davide_closed_loop.ipynb", [
+    ("md", "# DAVIDE in 3D closed loop: catching a moving target seen in stereo\n\n"
+           "The 3-cable DAVIDE robot throws its end-effector and steers it with the three "
+           "cable tensions to a target moving in 3D, seen by two calibrated cameras "
+           "(62.5 ms frames, 20 ms delay, 2-6 mm noise). The target is watched for 8 frames "
+           "before the throw; the throw is planned from the DAVIDE table (the entry turned to "
+           "the target's bearing, deformed to the predicted catch state); during the flight "
+           "the closed loop corrects the plan at every frame from the measured end-effector "
+           "state and a Kalman-filtered target, with an estimate of the mass, the attachment "
+           "points and the wind. The open-loop baseline flies the throw's plan unchanged "
+           "(`docs/davide-closed-loop.md`)."),
+    ("code", "import math\n\n"
+             "from castopt.models.davide_ocp import DavideMinTime\n"
+             "from castopt.online.davide_controller import make_controller\n"
+             "from castopt.online.davide_plan import TableSeed\n"
+             "from castopt.problems import load_problem_file\n"
+             "from castopt.sim.davide_loop import DavideLoop, DavideScenario\n\n"
+             "seed = TableSeed(DavideMinTime.from_file(load_problem_file('davide_3d')))\n"
+             "bearing = 2.0\n"
+             "world = DavideScenario(target=(1.5 * math.cos(bearing), 1.5 * math.sin(bearing), "
+             "0.1),\n"
+             "                       velocity=(0.25, -0.3, 0.05), noise_m=0.004, "
+             "mass_error=0.04,\n"
+             "                       attach_error=[[0.04] * 3] * 3, wind=(0.35, -0.25), "
+             "seed=3)\n"
+             "results = {name: DavideLoop(make_controller(name, seed), world).run()\n"
+             "           for name in ('closed_loop', 'open_loop')}\n"
+             "for name, r in results.items():\n"
+             "    s = r.summary\n"
+             "    print(f\"{name:12s} caught {s['caught']!s:5s} miss {1e3 * s['miss']:6.1f} mm  "
+             "arrival {s['arrival_time']:.3f} s  decisions {s['decisions']}\")\n"
+             "assert results['closed_loop'].summary['caught']"),
+    ("code", "from castopt.figures import davide_loop\n\n"
+             "davide_loop.draw(results, 'closed loop and open loop, same throw');"),
+    ("md", "What the closed loop estimated of the plant (true: mass +4 %, wind (0.35, -0.25) "
+           "N) and how its decisions ended:"),
+    ("code", "closed = results['closed_loop']\n"
+             "print('wind estimate [N]:', [round(f, 3) for f in "
+             "closed.summary['force_estimate']])\n"
+             "print('statuses:', closed.summary['statuses'])\n"
+             "print('compute per decision [ms]:', {k: round(1e3 * v, 3) for k, v in "
+             "closed.summary['decision_cpu_s'].items()})"),
+    ("md", "A small Monte Carlo of issue 16's distribution (the full study: "
+           "`castopt montecarlo davide --trials 500`):"),
+    ("code", "from castopt.sim.davide_montecarlo import markdown_table, run_montecarlo\n\n"
+             "mc = run_montecarlo(6, seed=1, workers=1, controllers=('closed_loop', "
+             "'open_loop'), progress=False)\n"
+             "print(markdown_table(mc))"),
+])
+
 
 def main() -> None:
     """Write every registered notebook (no outputs)."""
