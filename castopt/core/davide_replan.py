@@ -406,9 +406,10 @@ def replan(zref: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal
     -------
     tuple
         ``(z, status, iterations, defect)`` with one of the ``RP_*`` statuses and
-        ``|x_end - goal|_inf`` at ``z``: ``RP_STALLED`` when a Gauss-Newton step no longer
-        lowers the end-state error above ``ctol`` (``z`` is then the best program found, its
-        defect lower than the reference's unless no step was taken).
+        ``|x_end - goal|_inf`` at ``z``: ``RP_STALLED`` when a Gauss-Newton step lowers the
+        end-state error above ``ctol`` by less than a tenth (the goal out of reach: ``z`` is
+        then the best program found, its defect lower than the reference's unless no step was
+        taken).
     """
     n = zref.shape[0]
     z = np.empty(n)
@@ -441,7 +442,11 @@ def replan(zref: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal
             bq[a] = acc
         ok, _, _ = box_qp(zref, w, J, bq, lo, hi, rho, lam, 1e-2 * ctol, qp_iter, y)
         if not ok:
-            return z, RP_QP_FAILED, it, defect
+            # the dual iteration ran out: its last point is still a program in the box, and
+            # the step below is judged by the end-state error it reaches
+            for j in range(n):
+                if not math.isfinite(y[j]):
+                    return z, RP_QP_FAILED, it, defect
         # full Gauss-Newton step, halved while the end-state error grows
         t = 1.0
         new_defect = math.inf
@@ -464,7 +469,10 @@ def replan(zref: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray, goal
             c[a] = xt[a] - goal[a]
             for j in range(n):
                 J[a, j] = Jt[a, j]
+        slow = new_defect > 0.9 * defect  # a compromise: the goal is out of reach
         defect = new_defect
+        if slow and defect > ctol:
+            return z, RP_STALLED, it + 1, defect
     return z, RP_ITERATION_LIMIT, max_iter, defect
 
 

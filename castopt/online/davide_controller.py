@@ -516,11 +516,12 @@ class ReplanController(_Estimating):
         End-state tolerance of the correction [m, m/s].
     max_iter, qp_iter
         Gauss-Newton and dual-Newton iteration limits.
-    max_delay
-        Largest postponement of the arrival by one correction [s] (``inf``: none). Late in
-        the flight the minimum-time program brakes with its cables saturated, and a goal that
-        moved by a millimetre is reached at once only by arriving later; bounded, the
-        correction compromises (``stalled``) and the next decisions finish the job.
+    max_delay, max_delay_fraction
+        Largest postponement of the arrival by one correction: ``max(max_delay,
+        max_delay_fraction * time to the arrival)`` [s] (``inf``: none). Late in the flight
+        the minimum-time program brakes with its cables saturated, and a goal that moved by a
+        millimetre is reached at once only by arriving later; bounded, the correction
+        compromises (``stalled``) and the next decisions finish the job.
     **kwargs
         Filter and aim options (:class:`DavideControllerBase`).
 
@@ -532,9 +533,12 @@ class ReplanController(_Estimating):
     name = "closed_loop"
 
     def __init__(self, seed: TableSeed, *, tf_weight: float = 1e5, penalty: float = 1e10,
-                 ctol: float = 1e-6, max_iter: int = 10, qp_iter: int = 200,
-                 max_delay: float = 0.005, **kwargs: Any) -> None:
+                 ctol: float = 1e-6, max_iter: int = 10, qp_iter: int = 50,
+                 max_delay: float = 0.005, max_delay_fraction: float = 0.02,
+                 **kwargs: Any) -> None:
         super().__init__(seed, **kwargs)
+        self.max_delay_fraction = _check("max_delay_fraction", max_delay_fraction, 0.0, 10.0,
+                                         "")
         self.max_delay = math.inf if max_delay == math.inf else _check(
             "max_delay", max_delay, 0.0, 10.0, "s")
         self.tf_weight = _check("tf_weight", tf_weight, 0.0, 1e12, "N^2/s")
@@ -564,8 +568,8 @@ class ReplanController(_Estimating):
             h = zref[-1]
             wt = np.r_[np.repeat(w * h, 3), self.tf_weight * float(np.sum(w)) ** 2]
             lo = np.r_[np.zeros(3 * M), 1e-4]
-            hi = np.r_[np.full(3 * M, self.u_max),
-                       min(4.0 * h, h + self.max_delay / float(np.sum(w)))]
+            delay = max(self.max_delay, self.max_delay_fraction * plan.remaining(time))
+            hi = np.r_[np.full(3 * M, self.u_max), min(4.0 * h, h + delay / float(np.sum(w)))]
             z, st, it, defect = replan(zref, wt, lo, hi, goal, w, 1, x, attach, m, g.g,
                                        self.force, self.penalty, self.ctol, self.max_iter,
                                        self.qp_iter)
