@@ -4,7 +4,7 @@ decisions.
 
 Scenarios: ``castopt.sim.davide_montecarlo.sample_scenarios`` (issue 16's distribution: target
 1.2-1.8 m from the axis, -0.3..0.3 m high, any bearing, up to 0.5 m/s in any direction, camera
-noise 2-6 mm, +-5 % model error, wind up to 0.5 N in half the trials), 12 of them (6 with
+noise 2-6 mm, +-5 % model error, wind up to 0.5 N in half the trials), 6 of them (3 with
 ``--quick``). Each is flown by the closed loop (``closed_loop``: the minimum-deviation
 correction of :mod:`castopt.core.davide_replan`) and by the re-solve baseline (``resolve``: the
 full minimum-time NLP from the measured state by CasADi/IPOPT, warm-started from its previous
@@ -16,14 +16,15 @@ Alternatives on the same scenarios:
 
 * the active-set SQP of :mod:`castopt.models.davide_sqp` as the re-plan (``solve_grid`` with
   ``x0`` = the measured state, warm-started from the closed loop's plan at that decision
-  resampled on ``N = 40`` intervals of the remaining time, the target's position at rest as
-  the goal: that SQP has no goal velocity), at the first 6 decisions of each cast;
+  resampled on ``N = 40`` intervals of the remaining time), at the first 3 decisions of each
+  cast of the *static* version of each scenario (that SQP aims at rest: with a static target
+  the closed loop's plan ends at rest too);
 * the table-seeded nominal by that SQP with a goal velocity
   (:func:`castopt.online.davide_plan.solve_goal`, nearest table corner) against the nominal by
   deformation of the same corner (:meth:`~castopt.online.davide_plan.TableSeed.nominal`), at
   each scenario's aim.
 
-Run: ``.venv/bin/python bench/run.py davide_loop`` (``--quick``: 6 scenarios).
+Run: ``.venv/bin/python bench/run.py davide_loop`` (``--quick``: 3 scenarios).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from castopt.problems import load_problem_file
 from castopt.sim.davide_loop import DavideLoop, DavideScenario
 from castopt.sim.davide_montecarlo import sample_scenarios
 
-SQP_DECISIONS = 6
+SQP_DECISIONS = 3
 
 
 def _scenario(tr: dict) -> DavideScenario:
@@ -72,9 +73,8 @@ def _sqp_replans(seed: TableSeed, result, scenario: DavideScenario) -> dict[str,
         u = log["u"][j:t_end]
         k = np.minimum((np.arange(len(u)) * N) // max(len(u), 1), N - 1)
         ug = np.array([u[k == i].mean(axis=0) if np.any(k == i) else u[-1] for i in range(N)])
-        goal = target + np.asarray(scenario.velocity) * d.arrival
         t0 = time.perf_counter()
-        sol = sqp.solve_grid(goal, ug, T, result.summary["throw"]["alpha0"], x0=x)
+        sol = sqp.solve_grid(target, ug, T, result.summary["throw"]["alpha0"], x0=x)
         out["seconds"].append(time.perf_counter() - t0)
         out["ok"].append(bool(sol.success))
     return out
@@ -82,7 +82,7 @@ def _sqp_replans(seed: TableSeed, result, scenario: DavideScenario) -> dict[str,
 
 def main(quick: bool = False) -> None:
     """Run the benchmark and write ``bench/results/davide_loop.md/.json``."""
-    n = 6 if quick else 12
+    n = 3 if quick else 6
     load_before = os.getloadavg()[0]
     seed = TableSeed(DavideMinTime.from_file(load_problem_file("davide_3d")))
     trials = sample_scenarios(n, seed=20)
@@ -104,10 +104,12 @@ def main(quick: bool = False) -> None:
             p["rtf"].append(r.summary["real_time_factor"])
             p["rtf_cpu"].append(r.summary["real_time_factor_cpu"])
             p["rtf_no_vision"].append(r.summary["real_time_factor_without_vision"])
-            if name == "closed_loop":
-                got = _sqp_replans(seed, r, sc)
-                sqp["seconds"] += got["seconds"]
-                sqp["ok"] += got["ok"]
+        static = DavideScenario(sc.target, (0.0, 0.0, 0.0), sc.noise_m, sc.mass_error,
+                                sc.attach_error, sc.wind, sc.seed)
+        r = DavideLoop(make_controller("closed_loop", seed), static).run()
+        got = _sqp_replans(seed, r, static)
+        sqp["seconds"] += got["seconds"]
+        sqp["ok"] += got["ok"]
     # nominal: the SQP with a goal velocity against the deformation, same corner, same aims
     nominal = {"sqp": {"seconds": [], "ok": []}, "deformation": {"seconds": [], "ok": []}}
     for tr in trials:
@@ -177,8 +179,9 @@ Load average {load_before:.2f} before, {load_after:.2f} after (2 cores shared): 
 p99 counts the waits for a core; the CPU p99 is the computation's.
 
 Alternatives on the same scenarios: the minimum-time re-plan by the active-set SQP of
-castopt.models.davide_sqp (``solve_grid(x0=...)`` from the closed loop's decision states, warm
-from its plan resampled on N = 40): {sum(sqp['ok'])} of {len(sqp['ok'])} solves converged,
+castopt.models.davide_sqp (``solve_grid(x0=...)`` from the closed loop's decision states on the
+scenarios made static, warm from its plan resampled on N = 40): {sum(sqp['ok'])} of
+{len(sqp['ok'])} solves converged,
 median {1e3 * sq['median']:.1f} ms. The nominal with a goal velocity by that SQP from the
 nearest table corner: {sum(nominal['sqp']['ok'])} of {n} converged; by deformation of the same
 corner: {sum(nominal['deformation']['ok'])} of {n}.
