@@ -372,6 +372,12 @@ def instances(draw: st.DrawFn) -> tuple[float, float, float, float, float]:
     return x0, v0, xt, m, u_max
 
 
+def test_a_short_first_arc_the_grid_cannot_see_is_found():
+    """From (2.375, -0.652) to 0.6875 (m = 2, u_max = 0.7) the optimum starts with 6 ms of
+    tension before a 3.6 s coast; without it the refinement stopped 5.5e-5 s above."""
+    _numeric_equals_analytic(2.375, -0.65234375, 0.6875, 2.0, 0.7)
+
+
 def _numeric_equals_analytic(x0: float, v0: float, xt: float, m: float, u_max: float) -> None:
     model = _models.setdefault((m, u_max), OneCable(m=m, u_max=u_max))
     # (starts within the resolution of the target are refused, see the tests above)

@@ -382,6 +382,34 @@ class OneCable:
         del n
         return {"phase_durations": np.full(K, Tk), "x": x_of, "u": np.array([0.5 * self.u_max])}
 
+    def _start_needle(self, sides: tuple[int, ...], grid: Any, refined: Any) -> Any:
+        """``refined``, or a faster solution with a short arc of the other level at the start.
+
+        An arc much shorter than a grid interval at the very start (e.g. 6 ms of tension before
+        a 3.6 s coast, from (2.375, -0.652) to 0.6875 with m = 2, u_max = 0.7) is invisible to
+        the grid, and a zero-length candidate sits on its bound in the refinement's discovery;
+        started at 1e-3 of the first arc it grows when it lowers tf (the switching-time NLP of
+        the structure with it contains the one without).
+        """
+        from castopt.ocp import SolveStatus
+        from castopt.ocp.refine import ArcStructure
+
+        arcs = refined.arcs
+        if not arcs or arcs[0].duration <= 0.0:
+            return refined
+        first = np.array(arcs[0].levels, dtype=float)
+        flip = np.where(first > 0.5 * self.u_max, 0.0, self.u_max)
+        eps = 1e-3 * arcs[0].duration
+        levels = np.vstack([flip, *[np.array(a.levels, dtype=float) for a in arcs]])
+        phases = np.array([arcs[0].phase, *[a.phase for a in arcs]], dtype=int)
+        durations = np.array([eps, arcs[0].duration - eps, *[a.duration for a in arcs[1:]]])
+        st = ArcStructure(levels, phases, durations)
+        alt = self._refinement.refine(self.problem(sides), grid, structure=st,
+                                      raise_on_failure=False)
+        if alt.status is SolveStatus.SUCCESS and alt.tf < refined.tf * (1 - 1e-12):
+            return alt
+        return refined
+
     def numeric(self, x0: float, v0: float, xt: float,
                 raise_on_failure: bool = True) -> OneCableResult:
         """Minimum time by multiple shooting on phases split at ``x = 0``, then refinement.
@@ -451,6 +479,8 @@ class OneCable:
                 refined_counts.add(n)
                 refined = self._refinement.refine(self.problem(sides), grid,
                                                   raise_on_failure=False)
+                if refined.success:
+                    refined = self._start_needle(sides, grid, refined)
                 candidates[n] = Candidate(refined.status.value, refined.tf, "refined")
                 if not refined.success:
                     failed.append((grid, refined, n))
