@@ -44,6 +44,7 @@ exclude_patterns = [
     "**/.ipynb_checkpoints",
     # the raw output of `castopt montecarlo`, shown on montecarlo.md
     "montecarlo_results/*.md",
+    "montecarlo_results/*/*.md",
 ]
 
 # MyST: the Markdown pages and the notebooks' Markdown cells.
