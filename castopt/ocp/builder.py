@@ -287,27 +287,24 @@ class Ocp:
                 guess: float | None = None, unit: str | None = None) -> ca.SX:
         """A piecewise-constant control with bounds (``±inf``: unbounded) and an optional
         ``unit``."""
-        where = f"control('{name}')"
-        unit = _unit(where, unit)
-        lo, hi = _bounds(where, lower, upper)
-        if guess is not None:
-            guess = _value_in(f"{where}.guess", guess, lo, hi)
-        self._new(name, unit)
-        sym = ca.SX.sym(name)
-        self._controls.append((name, sym, lo, hi, guess))
-        return sym
+        return self._bounded_symbol("control", name, lower, upper, guess, unit, self._controls)
 
     def variable(self, name: str, lower: float = -math.inf, upper: float = math.inf,
                  guess: float | None = None, *, unit: str | None = None) -> ca.SX:
         """A time-invariant decision variable (with an optional ``unit``)."""
-        where = f"variable('{name}')"
+        return self._bounded_symbol("variable", name, lower, upper, guess, unit, self._vars)
+
+    def _bounded_symbol(self, kind: str, name: str, lower: float, upper: float,
+                        guess: float | None, unit: str | None, into: list) -> ca.SX:
+        """A scalar symbol with checked bounds, guess and unit, appended to ``into``."""
+        where = f"{kind}('{name}')"
         unit = _unit(where, unit)
         lo, hi = _bounds(where, lower, upper)
         if guess is not None:
             guess = _value_in(f"{where}.guess", guess, lo, hi)
         self._new(name, unit)
         sym = ca.SX.sym(name)
-        self._vars.append((name, sym, lo, hi, guess))
+        into.append((name, sym, lo, hi, guess))
         return sym
 
     def parameter(self, name: str, size: int = 1, *, unit: str | None = None) -> ca.SX:
