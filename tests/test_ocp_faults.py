@@ -68,7 +68,7 @@ def test_solves_of_one_problem_from_several_threads_do_not_crash():
 
         def work(d, own):
             try:
-                for _ in range(4):
+                for _ in range(8):
                     o = make() if own else shared
                     s = o.solve(N=20, parameters={"d": d}, refine=True)
                     out.append((d, s.status.value, s.tf))
@@ -87,7 +87,7 @@ def test_solves_of_one_problem_from_several_threads_do_not_crash():
                          timeout=300, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": ""})
     assert run.returncode == 0, (run.returncode, run.stderr[-2000:])
     head, *rows = run.stdout.strip().splitlines()
-    assert head == "16 []"
+    assert head == "32 []"
     exact = {0.0: 2.0, -1.0: 2 * math.sqrt(2.0), 2.0: 2.0, 3.0: 2 * math.sqrt(2.0)}
     for row in rows:
         d, status, tf = row.split()

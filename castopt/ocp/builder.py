@@ -52,7 +52,7 @@ import numpy as np
 
 from castopt.errors import ParameterError
 from castopt.ocp.multiple_shooting import MultipleShooting
-from castopt.ocp.nlp import IpoptOptions
+from castopt.ocp.nlp import SOLVER_LOCK, IpoptOptions
 from castopt.ocp.problem import OptimalControlProblem, Phase, StaticVariable
 from castopt.ocp.refine import SwitchingTimeRefinement
 from castopt.ocp.solution import Solution
@@ -610,20 +610,25 @@ class Ocp:
         if parameters is not None and not isinstance(parameters, dict):
             raise ParameterError("parameters", f"expected a dict {{name: value}}, got "
                                                f"{type(parameters).__name__}")
-        pr = self.problem()
-        key = (id(pr), N, integrator, substeps, ipopt, path_at_substeps)
-        if key not in self._methods:
-            self._methods[key] = MultipleShooting(N=N, integrator=integrator, substeps=substeps,
-                                                  ipopt=ipopt or IpoptOptions.unscaled_mumps(),
-                                                  path_at_substeps=path_at_substeps)
-        method = self._methods[key]
-        params = dict(parameters or {})
-        sol = method.solve(pr, params, guess=guess if guess is not None else
-                           self._guess(pr, params), raise_on_failure=raise_on_failure)
-        if refine and sol.success:
-            self._refinement = self._refinement or SwitchingTimeRefinement()
-            sol = self._refinement.refine(pr, sol, raise_on_failure=raise_on_failure)
-        return OcpSolution(sol, self._sign * sol.cost, self)
+        # The whole solve holds the solver lock, not only IPOPT: building CasADi functions walks
+        # the expression graph with marks kept in its nodes, so two threads building (or one
+        # building while another solves) over one problem corrupt memory.
+        with SOLVER_LOCK:
+            pr = self.problem()
+            key = (id(pr), N, integrator, substeps, ipopt, path_at_substeps)
+            if key not in self._methods:
+                self._methods[key] = MultipleShooting(
+                    N=N, integrator=integrator, substeps=substeps,
+                    ipopt=ipopt or IpoptOptions.unscaled_mumps(),
+                    path_at_substeps=path_at_substeps)
+            method = self._methods[key]
+            params = dict(parameters or {})
+            sol = method.solve(pr, params, guess=guess if guess is not None else
+                               self._guess(pr, params), raise_on_failure=raise_on_failure)
+            if refine and sol.success:
+                self._refinement = self._refinement or SwitchingTimeRefinement()
+                sol = self._refinement.refine(pr, sol, raise_on_failure=raise_on_failure)
+            return OcpSolution(sol, self._sign * sol.cost, self)
 
     def evaluate(self, expr: Any, sol: Solution, t: float | None = None) -> float:
         """An expression of states, controls, variables, parameters, ``t`` and ``tf`` on a

@@ -23,7 +23,7 @@ import numpy as np
 
 from castopt.errors import ParameterError, SolveError
 from castopt.ocp.integrators import INTEGRATORS, as_sx_function, step_function
-from castopt.ocp.nlp import BuiltNLP, IpoptOptions, RawResult
+from castopt.ocp.nlp import BuiltNLP, IpoptOptions, RawResult, holding_solver_lock
 from castopt.ocp.problem import OptimalControlProblem
 from castopt.ocp.solution import Solution
 from castopt.ocp.status import SolveStatus
@@ -164,6 +164,7 @@ class MultipleShooting:
             out["path_at_substeps"] = True
         return out
 
+    @holding_solver_lock
     def transcribe(self, problem: OptimalControlProblem) -> ShootingNLP:
         """The NLP of ``problem``, built on the first call and cached for later ones."""
         key = id(problem)
@@ -171,6 +172,7 @@ class MultipleShooting:
             self._built[key] = (problem, ShootingNLP(problem, self))
         return self._built[key][1]
 
+    @holding_solver_lock
     def solve(self, problem: OptimalControlProblem, parameters: dict[str, Any] | None = None,
               **kwargs: Any) -> Solution:
         """Shortcut for ``self.transcribe(problem).solve(parameters, **kwargs)``."""

@@ -7,11 +7,12 @@ into a :class:`~castopt.ocp.solution.Solution`.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -23,7 +24,22 @@ SOLVER_LOCK = threading.RLock()
 """Held while an IPOPT solver is created or runs: IPOPT and its linear solver MUMPS keep global
 state and are not thread-safe, and CasADi releases the GIL while they run, so two solves at
 once from two threads (of one problem or of two) corrupt memory and crash the interpreter.
-Solves from several threads are therefore run one at a time; use processes for parallelism."""
+Solves from several threads are therefore run one at a time; use processes for parallelism.
+Building CasADi functions is serialised too (:func:`holding_solver_lock` on the entry points):
+the graph walks mark the expression nodes, so two builds over one graph at once corrupt it."""
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def holding_solver_lock(fn: _F) -> _F:
+    """Run ``fn`` holding :data:`SOLVER_LOCK` (for entry points that build or solve)."""
+
+    @functools.wraps(fn)
+    def locked(*args: Any, **kwargs: Any) -> Any:
+        with SOLVER_LOCK:
+            return fn(*args, **kwargs)
+
+    return locked  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ import numpy as np
 
 from castopt.errors import SolveError
 from castopt.ocp.integrators import as_sx_function, step_function
-from castopt.ocp.nlp import BuiltNLP, IpoptOptions
+from castopt.ocp.nlp import BuiltNLP, IpoptOptions, holding_solver_lock
 from castopt.ocp.problem import OptimalControlProblem
 from castopt.ocp.solution import ControlArc, Solution
 from castopt.ocp.status import SolveStatus
@@ -646,6 +646,7 @@ class SwitchingTimeRefinement:
                           f"at the phase boundaries: {rescued.return_status}")
         return failed
 
+    @holding_solver_lock
     def refine(
         self,
         problem: OptimalControlProblem,
