@@ -174,15 +174,30 @@ def scaling_build(spec: BuildSpec, executor: str, workers: int, folder: Path) ->
             "load_after": load_after}
 
 
-def scaling(spec: BuildSpec) -> tuple[list[list[object]], dict[str, object]]:
+def scaling(spec: BuildSpec, repeat: int = 1) -> tuple[list[list[object]], dict[str, object]]:
     """1 vs 2 workers on a process pool and on a dask scheduler with worker processes: table
-    rows and figures."""
+    rows and figures.
+
+    With ``repeat`` > 1 every configuration is built that many times (the configurations
+    interleaved, so a burst of other load hits all of them alike) and the fastest build of each
+    is reported (other load only ever slows a build down); every build's time is kept in
+    ``seconds_all`` and every table is compared with the first 1-worker pool table.
+    """
+    tries: dict[tuple[str, int], list[dict]] = {(ex, w): [] for ex in ("pool", "dask")
+                                                for w in (1, 2)}
     with tempfile.TemporaryDirectory() as tmp:
-        runs = {(ex, w): scaling_build(spec, ex, w, Path(tmp))
-                for ex in ("pool", "dask") for w in (1, 2)}
-    ref = runs[("pool", 1)]["table"]
-    for r in runs.values():
-        r["same_as_pool_1"] = _same(ref, r.pop("table"))
+        for r in range(repeat):
+            folder = Path(tmp) / f"repeat_{r}"
+            folder.mkdir()
+            for key in tries:
+                tries[key].append(scaling_build(spec, *key, folder))
+    ref = tries[("pool", 1)][0]["table"]
+    runs = {}
+    for key, builds in tries.items():
+        same = all(_same(ref, b.pop("table")) for b in builds)
+        best = min(builds, key=lambda b: b["seconds"])
+        runs[key] = {**best, "same_as_pool_1": same,
+                     "seconds_all": [b["seconds"] for b in builds]}
     return scaling_rows(runs, spec.name, len(batch_indices(spec)))
 
 
@@ -204,6 +219,10 @@ def scaling_rows(runs: dict[tuple[str, int], dict], spec_name: str,
             rows.append([f"scaling: {label[ex]}", f"{w} worker{'s' if w > 1 else ''}: build "
                          "[points/s]", r["points"] / r["seconds"],
                          "2w / 1w" if w == 2 else "", speedup if w == 2 else ""])
+            if len(r.get("seconds_all", [])) > 1:
+                rows.append([f"scaling: {label[ex]}", f"{w} worker{'s' if w > 1 else ''}: "
+                             "every build [s]", ", ".join(f"{t:.1f}" for t in r["seconds_all"]),
+                             "", ""])
             rows.append([f"scaling: {label[ex]}", f"{w} worker{'s' if w > 1 else ''}: "
                          "successful points (table statuses) / points",
                          f"{r['successes']} / {r['points']}", "same table as pool 1w",
@@ -215,6 +234,8 @@ def scaling_rows(runs: dict[tuple[str, int], dict], spec_name: str,
             "executor_1": one["executor"], "executor_2": two["executor"],
             "seconds_1_worker": {"value": one["seconds"], "unit": "s"},
             "seconds_2_workers": {"value": two["seconds"], "unit": "s"},
+            "seconds_all_builds": {"1_worker": one["seconds_all"],
+                                   "2_workers": two["seconds_all"], "unit": "s"},
             "points_per_second_1_worker": {"value": one["points"] / one["seconds"],
                                            "unit": "points/s"},
             "points_per_second_2_workers": {"value": two["points"] / two["seconds"],
@@ -242,7 +263,11 @@ def scaling_notes(figures: dict[str, object]) -> str:
             f"average before and after every build is in the table (a load above ~0.5 on 2 "
             f"cores means other work shared the cores and the speed-up is understated). "
             f"Successful points are counted from the statuses stored in each table; every "
-            f"table is compared with the 1-worker pool table (all fields but solve_time).")
+            f"table is compared with the 1-worker pool table (all fields but solve_time)."
+            + (f" Each configuration was built {figures['repeat']} times, the configurations "
+               f"interleaved; the table gives the fastest build of each (other load only slows "
+               f"a build down), every build's time is in the row below it and in the .json."
+               if figures.get("repeat", 1) > 1 else ""))
 
 
 def main(quick: bool = False) -> None:
@@ -329,10 +354,15 @@ def main_scaling(argv: list[str]) -> None:
     parser.add_argument("--quick", action="store_true", help="24 points instead of 500")
     parser.add_argument("--spec", help="another build spec (a name under lut/ or a path)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="builds per configuration (interleaved); the fastest is reported")
     args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error(f"--repeat: expected an integer >= 1, got {args.repeat}")
     overrides = parse_overrides(args.set) or None
     load0 = load_note()
-    rows, figures = scaling(scaling_spec(args.quick, args.spec, overrides))
+    rows, figures = scaling(scaling_spec(args.quick, args.spec, overrides), args.repeat)
+    figures["repeat"] = args.repeat
     figures["load_at_start"] = load0
     figures["load_at_end"] = load_note()
     write_results("lut_scaling", "Lookup-table builds: 1 vs 2 workers",
@@ -347,4 +377,10 @@ if __name__ == "__main__":  # pragma: no cover
     if "--scaling" in sys.argv:
         main_scaling(sys.argv[1:])
     else:
-        main(quick="--quick" in sys.argv)
+        import argparse
+
+        parser = argparse.ArgumentParser(
+            description="lookup-table builds: workers, warm starts, NLP reuse (all parts); "
+                        "--scaling [--spec NAME] [--set KEY=VALUE] for the scaling part alone")
+        parser.add_argument("--quick", action="store_true", help="small grids")
+        main(quick=parser.parse_args(sys.argv[1:]).quick)
