@@ -168,3 +168,16 @@ def load_note() -> str:
         return "load average unknown"
     return (f"load average {one:.2f} / {five:.2f} / {fifteen:.2f} (1 / 5 / 15 min) on "
             f"{os.cpu_count()} cores")
+
+
+def run_main(main: Callable[..., Any], doc: str | None, quick: bool = True) -> None:
+    """The ``__main__`` of a benchmark: ``--help`` prints its description and exits (it does not
+    run the benchmark and overwrite its results), ``--quick`` where the benchmark has it, any
+    other argument is an error."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=(doc or "").strip().split("\n\n")[0])
+    if quick:
+        parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = parser.parse_args()
+    main(quick=args.quick) if quick else main()

@@ -361,6 +361,6 @@ and {load_note()} at the end of the run: the machine is shared, so the times are
     print(notes)
 
 if __name__ == "__main__":
-    import sys
+    from _common import run_main
 
-    main(quick="--quick" in sys.argv)
+    run_main(main, __doc__)

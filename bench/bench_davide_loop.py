@@ -193,5 +193,7 @@ corner: {sum(nominal['deformation']['ok'])} of {n}.
                   rows, figures, notes)
 
 
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # pragma: no cover
+    from _common import run_main
+
+    run_main(main, __doc__)

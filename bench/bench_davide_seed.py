@@ -113,6 +113,6 @@ provisional.
 
 
 if __name__ == "__main__":
-    import sys
+    from _common import run_main
 
-    main(quick="--quick" in sys.argv)
+    run_main(main, __doc__)

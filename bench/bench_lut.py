@@ -375,13 +375,9 @@ def main_scaling(argv: list[str]) -> None:
 if __name__ == "__main__":  # pragma: no cover
     import sys
 
+    from _common import run_main
+
     if "--scaling" in sys.argv:
         main_scaling(sys.argv[1:])
     else:
-        import argparse
-
-        parser = argparse.ArgumentParser(
-            description="lookup-table builds: workers, warm starts, NLP reuse (all parts); "
-                        "--scaling [--spec NAME] [--set KEY=VALUE] for the scaling part alone")
-        parser.add_argument("--quick", action="store_true", help="small grids")
-        main(quick=parser.parse_args(sys.argv[1:]).quick)
+        run_main(main, __doc__)

@@ -22,4 +22,6 @@ def main(quick: bool = False) -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    from _common import run_main
+
+    run_main(main, __doc__)

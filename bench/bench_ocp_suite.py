@@ -206,4 +206,6 @@ def main(quick: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    main(quick="--quick" in sys.argv)
+    from _common import run_main
+
+    run_main(main, __doc__)

@@ -230,6 +230,6 @@ def main(quick: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    import sys
+    from _common import run_main
 
-    main(quick="--quick" in sys.argv)
+    run_main(main, __doc__)

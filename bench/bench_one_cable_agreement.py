@@ -76,4 +76,6 @@ def main(quick: bool = False) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _common import run_main
+
+    run_main(main, __doc__, quick=False)

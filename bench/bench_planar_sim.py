@@ -203,4 +203,6 @@ CPU-time factor (simulated time / CPU seconds of this process) does not.
 
 
 if __name__ == "__main__":
-    main()
+    from _common import run_main
+
+    run_main(main, __doc__, quick=False)
