@@ -149,7 +149,7 @@ class Field:
             number >= self.upper if self.upper_open else number > self.upper
         )
         if bad_lo or bad_hi:
-            raise ParameterError(name, f"{value!r} is out of range, expected {self.range_text()}")
+            raise ParameterError(name, f"{number!r} is out of range, expected {self.range_text()}")
         return number
 
 

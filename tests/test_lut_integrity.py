@@ -260,3 +260,11 @@ def test_seal_refuses_a_table_that_fails_a_check(sealed, tmp_path, capsys):
     with pytest.raises(TableError, match="never resealed.*dataset /points/tf"):
         seal_table(edited)
     assert sha(edited) == before
+
+
+def test_an_unsealed_table_is_refused_with_the_way_to_seal_it():
+    from castopt.lut.integrity import verify_items
+
+    problems = verify_items({})
+    assert len(problems) == 1 and "never sealed" in problems[0]
+    assert "castopt lut seal" in problems[0]

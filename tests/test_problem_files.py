@@ -302,3 +302,16 @@ def test_a_directory_is_neither_a_problem_file_nor_a_spec(tmp_path):
     assert info.value.field == "SPEC"
     with pytest.raises(ParameterError, match="is a directory"):
         load_spec(tmp_path)
+
+
+def test_a_non_finite_grid_end_is_named_and_a_folder_is_not_a_table(tmp_path):
+    from castopt.errors import ParameterError, TableError
+    from castopt.lut.schema import read_bytes
+    from castopt.lut.spec import load_spec
+
+    for key in ("start", "stop"):
+        with pytest.raises(ParameterError) as info:
+            load_spec("davide", {f"grid.distance.{key}": "nan"})
+        assert info.value.field == f"grid.distance.{key}" and "finite" in str(info.value)
+    with pytest.raises(TableError, match="is a folder"):
+        read_bytes(tmp_path)

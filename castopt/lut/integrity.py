@@ -191,7 +191,7 @@ def verify_items(items: dict[str, Item]) -> list[str]:
     raw = root.attrs.get(CHECKSUM_ATTR) if root is not None else None
     if raw is None:
         return ["no item checksums (root attribute checksums is missing): the table was "
-                "never sealed"]
+                "never sealed (`castopt lut seal FILE` seals a table whose contents you trust)"]
     try:
         record = json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))
         stored = record["items"]

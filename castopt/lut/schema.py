@@ -235,6 +235,8 @@ def read_bytes(path: str | Path) -> bytes:
         Missing or unreadable file.
     """
     p = Path(path)
+    if p.is_dir():
+        raise TableError(f"{p}: is a folder, expected a table file (.h5)")
     if not p.is_file():
         raise TableError(f"{p}: no such table file")
     try:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -189,6 +190,10 @@ def _axis(name: str, raw: Any, source: str) -> Axis:
                 raise ParameterError(f"{where}.{key}", f"expected a number in {source}, got "
                                      f"{raw[key]!r}{_quoted_hint(raw[key])}")
         start, stop = float(raw["start"]), float(raw["stop"])
+        for key, value in (("start", start), ("stop", stop)):
+            if not math.isfinite(value):
+                raise ParameterError(f"{where}.{key}", f"expected a finite number in {source}, "
+                                     f"got {value}")
         num = _int(f"{where}.num", raw["num"], 1, 100000)
         if num < 1 or num > 100000:
             raise ParameterError(f"{where}.num", f"{num} is out of range, expected [1, 100000]")
