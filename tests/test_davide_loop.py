@@ -76,6 +76,36 @@ def test_lost_frames_keep_the_plan_with_a_status_and_the_cast_goes_on(seed):
         assert d.arrival == r.decisions[i - 1].arrival
 
 
+@pytest.mark.parametrize("world", [
+    {"noise_m": 0.0},
+    {"velocity": (0.25, -0.3, 0.05), "noise_m": 0.004, "mass_error": 0.04, "wind": (0.3, 0.1),
+     "seed": 3},
+    {"velocity": (-0.2, 0.1, 0.0), "noise_m": 0.003, "dropout": 0.5, "seed": 11},
+])
+def test_a_cast_with_frames_measured_in_batches_is_the_cast_frame_by_frame(seed, world):
+    sc = DavideScenario(TARGET, **world)
+    rig = IDEAL.rotated(BEARING)
+    one, many = (DavideLoop(make_controller("closed_loop", seed), sc, rig=rig,
+                            frame_batch=b).run() for b in (1, 32))
+    assert many.summary["decisions"] == one.summary["decisions"] >= 10
+    for key in ("caught", "statuses", "measurements", "holds", "lost", "ended"):
+        assert many.summary[key] == one.summary[key], key
+    # the measurements agree to ~1e-15 m; the controller's iterations carry that to ~1e-11 m
+    # and ~1e-9 s
+    assert many.summary["miss"] == pytest.approx(one.summary["miss"], rel=0.0, abs=1e-9)
+    assert many.summary["arrival_time"] == pytest.approx(one.summary["arrival_time"], rel=0.0,
+                                                         abs=1e-7)
+    assert many.summary["throw"]["alpha0"] == pytest.approx(one.summary["throw"]["alpha0"],
+                                                            rel=1e-12)
+    np.testing.assert_array_equal(many.log["measurement_status"],
+                                  one.log["measurement_status"])
+    np.testing.assert_allclose(many.log["measurements"], one.log["measurements"], rtol=0.0,
+                               atol=1e-12)
+    assert [d.status for d in many.decisions] == [d.status for d in one.decisions]
+    if world.get("dropout"):
+        assert one.summary["measurements"]["not_ok"] > 0
+
+
 def test_scenario_checks_its_fields():
     with pytest.raises(ParameterError, match="target"):
         DavideScenario((0.0, 0.0, 0.2))

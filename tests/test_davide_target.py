@@ -148,3 +148,41 @@ def test_the_docs_example_runs() -> None:
     assert m.ok and np.linalg.norm(m.as_array() - target.position(m.stamp)) < 0.02
     assert scope["states"].shape == (501, 6)
     np.testing.assert_array_equal(scope["x"], scope["x1"])  # in place = checked step
+
+
+def _same_measurement(a, b) -> bool:
+    if (a.status, a.message, a.camera_status, a.stamp) != (b.status, b.message,
+                                                           b.camera_status, b.stamp):
+        return False
+    if (a.position is None) != (b.position is None):
+        return False
+    return a.position is None or bool(np.allclose(a.position, b.position, rtol=0.0, atol=1e-12))
+
+
+@pytest.mark.parametrize("batch", [2, 7, 32])
+def test_frames_measured_in_batches_are_those_measured_one_by_one(batch: int) -> None:
+    """Any order of asking, dropped frames, frames out of view (the target leaves it)."""
+    target = DavideTarget.moving(START, speed=0.5, heading=2.0, climb=0.3, t0=-1.0)
+    one = StereoCamera(target, rig=IDEAL, pixel_sigma=0.4, render=False, dropout=0.2, seed=9,
+                       batch=1)
+    many = StereoCamera(target, rig=IDEAL, pixel_sigma=0.4, render=False, dropout=0.2, seed=9,
+                        batch=batch)
+    order = [int(k) for k in np.random.default_rng(batch).permutation(np.arange(-30, 90))]
+    order += [5, 5, -3, 70]  # asked again
+    statuses = set()
+    for k in order:
+        m = many.frame(k)
+        assert _same_measurement(m, one.frame(k)), (k, m, one.frame(k))
+        assert m.stamp == k * many.period
+        statuses.add(m.message if m.message == "frame dropped" else m.status.value)
+        assert len(many._cache) <= 4 * batch  # bounded
+    assert {"ok", "frame dropped", "target_lost"} <= statuses
+    assert many.measure(1.0) is many.frame(15)
+
+
+def test_the_batch_must_be_a_positive_count() -> None:
+    target = DavideTarget(START)
+    for bad in (0, 1.5, 2000):
+        with pytest.raises(ParameterError, match="camera.batch"):
+            StereoCamera(target, rig=IDEAL, render=False, batch=bad)
+    assert StereoCamera(target, rig=IDEAL, render=True, batch=8).batch == 1  # rendered: 1 by 1

@@ -43,7 +43,7 @@ from castopt.core import davide_plant as dp
 from castopt.errors import ParameterError
 from castopt.models.davide import attachment_points, throw_state
 from castopt.models.davide_ocp import bearing
-from castopt.sim.davide_target import DavideTarget, StereoCamera
+from castopt.sim.davide_target import FRAME_BATCH, DavideTarget, StereoCamera
 from castopt.vision.stereo import FRAME_PERIOD, StereoRig, default_rig
 
 #: Catch radius [m] and the largest relative speed of a catch [m/s] (issue 16).
@@ -185,12 +185,17 @@ class DavideLoop:
     rig
         The stereo rig (default: :func:`~castopt.vision.stereo.default_rig` turned to the
         target's bearing at the throw).
+    frame_batch
+        Render-free frames the camera measures together (the ``batch`` of
+        :class:`~castopt.sim.davide_target.StereoCamera`; 1: one at a time, the same
+        measurements).
     """
 
     def __init__(self, controller: Any, scenario: DavideScenario, *, pre_frames: int = 8,
                  dt: float = 1e-3, catch_radius: float = CATCH_RADIUS,
                  relative_speed: float = RELATIVE_SPEED, t_max: float = 3.0,
-                 render: bool = False, rig: StereoRig | None = None) -> None:
+                 render: bool = False, rig: StereoRig | None = None,
+                 frame_batch: int = FRAME_BATCH) -> None:
         if getattr(controller, "history", None):
             raise ParameterError("controller", "this controller has already steered a cast "
                                  "(its filter and plan carry over): make a new one per cast")
@@ -219,7 +224,8 @@ class DavideLoop:
                                    max_speed=max(0.5, sc.speed))
         self.rig = rig if rig is not None else default_rig(bearing(np.asarray(sc.target)))
         self.camera = StereoCamera(self.target, rig=self.rig, noise_m=sc.noise_m,
-                                   render=render, dropout=sc.dropout, seed=sc.seed)
+                                   render=render, dropout=sc.dropout, seed=sc.seed,
+                                   batch=frame_batch)
 
     def run(self) -> DavideLoopResult:
         """Simulate the cast (kernel loading is done first and kept out of the wall time)."""

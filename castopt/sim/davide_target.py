@@ -32,6 +32,8 @@ from castopt.vision.stereo import (
 #: Default speed cap [m/s] (issue 16) and the largest cap accepted (four times it).
 MAX_SPEED = 0.5
 SPEED_LIMIT = 2.0
+#: Render-free frames a :class:`StereoCamera` measures together: two seconds of frames.
+FRAME_BATCH = 32
 
 
 def _vector(name: str, value: object, expected: str) -> tuple[float, float, float]:
@@ -158,13 +160,20 @@ class StereoCamera:
     seed
         Seed of the frames (frame ``k`` draws from ``(seed, k)``: the same frame measures the
         same whenever it is asked for).
+    batch
+        Render-free frames measured together (:meth:`StereoRig.observe_many`, >= 1): asked for
+        a frame ``k`` not yet measured, the camera measures frames ``k .. k + batch - 1`` in one
+        go (the target's motion does not depend on what the frames are used for) and keeps the
+        latest ``4 batch`` frames.  The measurements are those of one frame at a time
+        (``batch = 1``: :meth:`StereoRig.observe` per frame).  Rendered frames are measured one
+        at a time.
     """
 
     def __init__(self, target: DavideTarget, rig: StereoRig | None = None,
                  period: float = FRAME_PERIOD, delay: float = FRAME_DELAY,
                  noise_m: float | None = None, pixel_sigma: float | None = None,
                  noise_sigma: float = 2.0, render: bool = True, dropout: float = 0.0,
-                 seed: int = 0) -> None:
+                 seed: int = 0, batch: int = FRAME_BATCH) -> None:
         if not isinstance(target, DavideTarget):
             raise ParameterError("target", f"expected a DavideTarget, got "
                                  f"{type(target).__name__}")
@@ -178,6 +187,10 @@ class StereoCamera:
                                  "[0, 2^62)")
         self.seed = int(seed)
         self.render = bool(render)
+        if not (isinstance(batch, int | np.integer) and 1 <= int(batch) <= 1024):
+            raise ParameterError("camera.batch", f"got {batch!r}, expected an integer in "
+                                 "[1, 1024] frames")
+        self.batch = 1 if self.render else int(batch)
         if rig is None:
             x, y, _ = target.start
             rig = default_rig(math.atan2(y, x))
@@ -196,6 +209,7 @@ class StereoCamera:
             self.rig = rig.with_config(replace(rig.config,
                                                max_reprojection_px=5.0 * self.pixel_sigma))
         self._cache: dict[int, StereoMeasurement] = {}
+        self._cache_size = 4 * self.batch
 
     def frame_index(self, time: float) -> int:
         """Index of the latest frame whose measurement is available at ``time``."""
@@ -209,20 +223,45 @@ class StereoCamera:
     def frame(self, k: int) -> StereoMeasurement:
         """The measurement of frame ``k`` (taken at ``k period``)."""
         k = int(k)
-        if k in self._cache:
-            return self._cache[k]
-        stamp = k * self.period
-        rng = np.random.default_rng((self.seed, k + 2 ** 20))
-        frame_seed = int(rng.integers(0, 2 ** 62))
-        if rng.random() < self.dropout:
-            m = StereoMeasurement(stamp, None, StereoStatus.TARGET_LOST, "frame dropped",
-                                  (None, None), ("target_lost", "target_lost"))
+        m = self._cache.get(k)
+        if m is not None:
+            return m
+        todo = [j for j in range(k, k + self.batch) if j not in self._cache]
+        for j, m in zip(todo, self._measure(todo), strict=True):
+            self._cache[j] = m
+        while len(self._cache) > self._cache_size:  # the oldest first (insertion order)
+            del self._cache[next(iter(self._cache))]
+        return self._cache[k]
+
+    def _measure(self, frames: Sequence[int]) -> list[StereoMeasurement]:
+        """The measurements of ``frames`` (indices); frame ``k`` draws from ``(seed, k)``."""
+        stamps = [k * self.period for k in frames]
+        seeds, kept = [], []
+        out: list[StereoMeasurement | None] = []
+        for i, k in enumerate(frames):
+            rng = np.random.default_rng((self.seed, k + 2 ** 20))
+            seeds.append(int(rng.integers(0, 2 ** 62)))
+            if rng.random() < self.dropout:
+                out.append(StereoMeasurement(stamps[i], None, StereoStatus.TARGET_LOST,
+                                             "frame dropped", (None, None),
+                                             ("target_lost", "target_lost")))
+            else:
+                out.append(None)
+                kept.append(i)
+        if not kept:
+            return out  # type: ignore[return-value]
+        if self.batch == 1:  # one frame at a time (rendered frames always)
+            measured = [self.rig.observe(self.target.position(stamps[i]), stamp=stamps[i],
+                                         seed=seeds[i], noise_sigma=self.noise_sigma,
+                                         pixel_sigma=self.pixel_sigma, render=self.render)
+                        for i in kept]
         else:
-            m = self.rig.observe(self.target.position(stamp), stamp=stamp, seed=frame_seed,
-                                 noise_sigma=self.noise_sigma, pixel_sigma=self.pixel_sigma,
-                                 render=self.render)
-        self._cache = {k: m}
-        return m
+            measured = self.rig.observe_many(self.target.positions([stamps[i] for i in kept]),
+                                             [stamps[i] for i in kept],
+                                             [seeds[i] for i in kept], self.pixel_sigma)
+        for i, m in zip(kept, measured, strict=True):
+            out[i] = m
+        return out  # type: ignore[return-value]
 
     def measure(self, time: float) -> StereoMeasurement:
         """The latest measurement available at ``time``."""

@@ -131,27 +131,53 @@ def _check_sigma(name: str, value: float, hi: float) -> float:
     return float(value)
 
 
+def silhouettes(camera: PosedCamera, centres: np.ndarray, radius: float, n: int = 24
+                ) -> np.ndarray:
+    """Outlines of the images of spheres of one radius at ``centres`` ``(K, 3)``: pixels
+    ``(K, n, 2)`` (distorted), as :func:`silhouette` for each centre, all NaN where that gives
+    ``None``."""
+    c_cam = camera.to_camera(np.asarray(centres, dtype=float))
+    dist = np.sqrt(np.einsum("ij,ij->i", c_cam, c_cam))
+    out = np.full((len(c_cam), n, 2), np.nan)
+    front = (dist > radius) & (c_cam[:, 2] > radius)
+    if not front.any():
+        return out
+    c_cam, dist = c_cam[front], dist[front]
+    axis = c_cam / dist[:, None]
+    shrink = 1.0 - (radius / dist) ** 2
+    centre_c = c_cam * shrink[:, None]
+    rho = radius * np.sqrt(shrink)
+    helper = np.where((np.abs(axis[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]),
+                      np.array([0.0, 1.0, 0.0]))
+    e1 = _cross(axis, helper)
+    e1 /= np.sqrt(np.einsum("ij,ij->i", e1, e1))[:, None]
+    e2 = _cross(axis, e1)
+    phi = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    ring = centre_c[:, None, :] + rho[:, None, None] * (np.cos(phi)[None, :, None] * e1[:, None]
+                                                        + np.sin(phi)[None, :, None] * e2[:, None])
+    ahead = np.all(ring[..., 2] > 1e-6 * dist[:, None], axis=1)
+    # back to world, to reuse project()
+    px = camera.project((ring.reshape(-1, 3) - camera.t) @ camera.R).reshape(-1, n, 2)
+    ok = ahead & np.all(np.isfinite(px), axis=(1, 2))
+    rows = np.flatnonzero(front)[ok]
+    out[rows] = px[ok]
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of two ``(K, 3)`` arrays (``numpy.cross`` without its overhead)."""
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
 def silhouette(camera: PosedCamera, centre: np.ndarray, radius: float, n: int = 24
                ) -> np.ndarray | None:
     """Pixels ``(n, 2)`` (distorted) of the outline of a sphere's image, evenly spaced around
     the circle where the sphere's tangent cone touches it; ``None`` unless the sphere is wholly
-    in front of the camera (its outline then reaches the camera plane)."""
-    c_cam = camera.to_camera(np.asarray(centre, dtype=float))[0]
-    dist = float(np.linalg.norm(c_cam))
-    if dist <= radius:
-        return None
-    axis = c_cam / dist
-    centre_c = c_cam * (1.0 - (radius / dist) ** 2)
-    rho = radius * math.sqrt(1.0 - (radius / dist) ** 2)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(axis, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
-    phi = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
-    ring = centre_c + rho * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-    if c_cam[2] <= radius or np.any(ring[:, 2] <= 1e-6 * dist):
-        return None
-    px = camera.project((ring - camera.t) @ camera.R)  # back to world, to reuse project()
+    in front of the camera (its outline then reaches the camera plane).  Many spheres at once:
+    :func:`silhouettes`."""
+    px = silhouettes(camera, np.asarray(centre, dtype=float).reshape(1, 3), radius, n)[0]
     return px if np.all(np.isfinite(px)) else None
 
 
@@ -289,17 +315,21 @@ def sphere_image_centre(camera: PosedCamera, centre: np.ndarray, radius: float) 
     The tangent cone of a sphere of centre ``C`` (camera coordinates) and radius ``r`` is
     ``(X . C)^2 = (|C|^2 - r^2) |X|^2``; on the normalised image plane ``X = (x, y, 1)`` that is
     the conic ``M = C C^T - (|C|^2 - r^2) I``, whose centre solves
-    ``M[:2, :2] (x, y) = -M[:2, 2]``.  NaN where the sphere is not wholly in front of the camera.
+    ``M[:2, :2] (x, y) = -M[:2, 2]``.  With ``k = |C|^2 - r^2`` that 2x2 system is
+    ``(C' C'^T - k I) (x, y) = -C_z C'`` (``C' = (C_x, C_y)``), whose solution is
+    ``(x, y) = C_z C' / (C_z^2 - r^2)`` (``C'`` is an eigenvector of the matrix, eigenvalue
+    ``|C'|^2 - k = r^2 - C_z^2``), computed for all centres at once.  NaN where the sphere is
+    not wholly in front of the camera.
     """
     cam = camera.to_camera(np.asarray(centre, dtype=float).reshape(-1, 3))
+    cz = cam[:, 2]
+    k = np.einsum("ij,ij->i", cam, cam) - radius * radius
+    front = (cz > radius) & (k > 0.0)
     out = np.full((len(cam), 2), np.nan)
-    for i, C in enumerate(cam):
-        k = float(C @ C) - radius * radius
-        if C[2] <= radius or k <= 0.0:
-            continue
-        A = np.outer(C[:2], C[:2]) - k * np.eye(2)
-        b = C[2] * C[:2]
-        xy = np.linalg.solve(A, -b)
-        out[i] = (camera.model.fx * xy[0] + camera.model.cx,
-                  camera.model.fy * xy[1] + camera.model.cy)
+    if front.any():
+        c = cam[front]
+        scale = c[:, 2] / (c[:, 2] * c[:, 2] - radius * radius)
+        m = camera.model
+        out[front, 0] = m.fx * (scale * c[:, 0]) + m.cx
+        out[front, 1] = m.fy * (scale * c[:, 1]) + m.cy
     return out

@@ -67,6 +67,7 @@ from castopt.vision.render3d import (
     render_board,
     render_spheres,
     silhouette,
+    silhouettes,
     sphere_image_centre,
 )
 
@@ -414,6 +415,13 @@ def _stamp(stamp: float) -> float:
     return float(stamp)
 
 
+def _triangulate(Pa: np.ndarray, Pb: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``cv2.triangulatePoints`` of ideal pixels ``(N, 2)``, as world points ``(N, 3)``."""
+    h = cv2.triangulatePoints(Pa, Pb, a.T.copy(), b.T.copy())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (h[:3] / h[3]).T
+
+
 @dataclass(frozen=True, eq=False)
 class StereoRig:
     """Two cameras: the true ones (rendering) and their calibrated estimates (measurement).
@@ -512,9 +520,7 @@ class StereoRig:
         if len(a) != len(b):
             raise ParameterError("ideal_b", f"expected {len(a)} points, got {len(b)}")
         Pa, Pb = self.projection_matrices
-        h = cv2.triangulatePoints(Pa, Pb, a.T.copy(), b.T.copy())
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return (h[:3] / h[3]).T
+        return _triangulate(Pa, Pb, a, b)
 
     def estimate(self, ideal_a: np.ndarray, ideal_b: np.ndarray) -> tuple[np.ndarray, float]:
         """Ball centre from the ideal-pixel centroids of its two images, and the largest
@@ -543,6 +549,59 @@ class StereoRig:
         err = max(float(np.max(np.linalg.norm(c.ideal_project(X) - p, axis=1)))
                   for c, p in ((cams[0], a), (cams[1], b)))
         return X, err if math.isfinite(err) else math.inf
+
+    def estimate_many(self, ideal_a: np.ndarray, ideal_b: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`estimate` of each of ``N`` balls at once: centres ``(N, 3)`` from the
+        ideal-pixel centroids ``(N, 2)`` of their images in the two cameras, and each one's
+        largest reprojection error ``(N,)`` (px, ``inf`` where the estimate is not finite).
+
+        The same passes as :meth:`estimate`, point by point (a point whose estimate or ellipse
+        centre is not finite keeps the estimate of its previous pass), each pass one
+        ``cv2.triangulatePoints`` call for all the points still corrected.
+
+        Raises
+        ------
+        ParameterError
+            Non-finite pixels or different counts.
+        """
+        a = finite_points("ideal_a", ideal_a, 2)
+        b = finite_points("ideal_b", ideal_b, 2)
+        if len(a) != len(b):
+            raise ParameterError("ideal_b", f"expected {len(a)} points, got {len(b)}")
+        return self._estimate_many(a, b)
+
+    def _estimate_many(self, a0: np.ndarray, b0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`estimate_many` on checked finite ``(N, 2)`` arrays."""
+        cams, radius = self.calibrated, self.config.ball_radius
+        Pa, Pb = self.projection_matrices
+        X = _triangulate(Pa, Pb, a0, b0)
+        a, b = a0.copy(), b0.copy()
+        active = np.all(np.isfinite(X), axis=1)
+        for _ in range(2 if self.config.correct_sphere else 0):
+            idx = np.flatnonzero(active)
+            if not idx.size:
+                break
+            Xi = X[idx]
+            ea, eb = (sphere_image_centre(c, Xi, radius) for c in cams)
+            pa, pb = (c.ideal_project(Xi) for c in cams)
+            good = np.all(np.isfinite(ea), axis=1) & np.all(np.isfinite(eb), axis=1)
+            active[idx[~good]] = False
+            idx = idx[good]
+            if not idx.size:
+                break
+            a[idx] = a0[idx] - (ea[good] - pa[good])
+            b[idx] = b0[idx] - (eb[good] - pb[good])
+            X[idx] = _triangulate(Pa, Pb, a[idx], b[idx])
+            active[idx] = np.all(np.isfinite(X[idx]), axis=1)
+        err = np.full(len(X), math.inf)
+        fin = np.all(np.isfinite(X), axis=1)
+        if fin.any():
+            Xf = X[fin]
+            e = np.maximum(np.linalg.norm(cams[0].ideal_project(Xf) - a[fin], axis=1),
+                           np.linalg.norm(cams[1].ideal_project(Xf) - b[fin], axis=1))
+            err[fin] = np.where(np.isfinite(e), e, math.inf)
+        return X, err
 
     def expected_blob(self, camera: PosedCamera, point: np.ndarray
                       ) -> tuple[float, np.ndarray] | None:
@@ -640,6 +699,14 @@ class StereoRig:
         point = X[0]
         depths = [float(c.depth(point)[0]) if np.all(np.isfinite(point)) else math.nan
                   for c in cams]
+        return self._verdict(stamp, point, depths, err, pixels, statuses, blobs)
+
+    def _verdict(self, stamp: float, point: np.ndarray, depths: Sequence[float], err: float,
+                 pixels: tuple[tuple[float, float], ...], statuses: tuple[str, ...],
+                 blobs: Sequence[Blob] | None) -> StereoMeasurement:
+        """The measurement of an estimate ``point`` (its depths in the calibrated cameras and
+        its reprojection error): the ray checks, then the blobs' size and shape if given."""
+        cams = self.calibrated
         if not (np.all(np.isfinite(point)) and min(depths) > self.config.ball_radius):
             return StereoMeasurement(stamp, None, StereoStatus.INCONSISTENT,
                                      "the rays meet behind a camera (or not at all)", pixels,
@@ -750,6 +817,107 @@ class StereoRig:
                                      tuple(None if s is None else (float(s[0]), float(s[1]))
                                            for s in seen), tuple(statuses))
         return self._from_pixels(stamp, np.array(seen) + jitter, tuple(statuses), None)
+
+    def observe_many(self, points: np.ndarray, stamps: Sequence[float],
+                     seeds: Sequence[int], pixel_sigma: float = 0.0
+                     ) -> list[StereoMeasurement]:
+        """:meth:`observe` with ``render=False`` of many frames at once.
+
+        Frame ``i`` measures the ball at ``points[i]`` at ``stamps[i]`` with the centroid noise
+        of ``seeds[i]``: the same measurement as ``observe(points[i], stamps[i], seeds[i],
+        pixel_sigma=pixel_sigma, render=False)`` (positions within ~1e-12 m, the same statuses
+        and messages), with the geometry of all frames in a few array operations (the ellipse
+        centres, the outlines, the distortion and its inverse, the triangulations and their
+        sphere corrections, the ray checks).
+
+        Parameters
+        ----------
+        points
+            True ball centres ``(K, 3)``, world metres (finite).
+        stamps
+            ``K`` finite times of the frames, seconds.
+        seeds
+            ``K`` seeds of the centroid noise, integers in ``[0, 2^62)``.
+        pixel_sigma
+            Centroid noise, pixels per coordinate, in [0, 100].
+
+        Returns
+        -------
+        list of StereoMeasurement
+            One per frame, in order.
+        """
+        pts = finite_points("points", points)
+        t = np.asarray(stamps, dtype=float).reshape(-1)
+        if t.shape != (len(pts),) or not np.all(np.isfinite(t)):
+            raise ParameterError("stamps", f"expected {len(pts)} finite times in s, got "
+                                 f"{stamps!r}")
+        seeds = list(seeds)
+        if len(seeds) != len(pts) or not all(isinstance(s, int | np.integer)
+                                             and 0 <= int(s) < 2 ** 62 for s in seeds):
+            raise ParameterError("seeds", f"expected {len(pts)} integers in [0, 2^62), got "
+                                 f"{seeds!r}")
+        if not (isinstance(pixel_sigma, int | float) and math.isfinite(pixel_sigma)
+                and 0.0 <= pixel_sigma <= 100.0):
+            raise ParameterError("pixel_sigma", f"got {pixel_sigma!r}, expected a number in "
+                                 "[0, 100] px")
+        K, radius = len(pts), self.config.ball_radius
+        if K == 0:
+            return []
+        # the centroids the true cameras see (observe(render=False)): the distorted ellipse
+        # centre where the whole outline is inside the image
+        seen = np.full((K, 2, 2), np.nan)
+        visible = np.empty((K, 2), dtype=bool)
+        for i, cam in enumerate(self.truth):
+            ideal = sphere_image_centre(cam, pts, radius)
+            ring = silhouettes(cam, pts, radius)
+            w, h = cam.model.width, cam.model.height
+            with np.errstate(invalid="ignore"):
+                inside = ((ring[..., 0] <= w - 1.5) & (ring[..., 0] >= 0.5)
+                          & (ring[..., 1] <= h - 1.5) & (ring[..., 1] >= 0.5))
+            vis = np.all(inside, axis=1) & np.all(np.isfinite(ideal), axis=1)
+            visible[:, i] = vis
+            if vis.any():
+                seen[vis, i] = cam.model.distort_pixels(ideal[vis]).reshape(-1, 2)
+        both = visible.all(axis=1)
+        out: list[StereoMeasurement | None] = [None] * K
+        for j in np.flatnonzero(~both):
+            statuses = tuple("ok" if v else "target_lost" for v in visible[j])
+            names = ", ".join(c.name for c, v in zip(self.truth, visible[j], strict=True)
+                              if not v)
+            out[j] = StereoMeasurement(float(t[j]), None, StereoStatus.TARGET_LOST,
+                                       f"{names}: the ball is not in the image",
+                                       tuple((float(p[0]), float(p[1])) if v else None
+                                             for p, v in zip(seen[j], visible[j],
+                                                             strict=True)),
+                                       statuses)
+        idx = np.flatnonzero(both)
+        if idx.size:
+            seen_ok = seen[idx]
+            if pixel_sigma > 0.0:  # the draws of observe(); with pixel_sigma = 0 they add 0
+                seen_ok = seen_ok + np.array([
+                    np.random.default_rng((int(seeds[j]), 7)).standard_normal((2, 2))
+                    * pixel_sigma for j in idx])
+            for j, m in zip(idx, self._from_pixels_many(t[idx], seen_ok), strict=True):
+                out[j] = m
+        return out  # type: ignore[return-value]
+
+    def _from_pixels_many(self, stamps: np.ndarray, seen: np.ndarray) -> list[StereoMeasurement]:
+        """:meth:`_from_pixels` (no blobs) of ``K`` frames: ``seen`` ``(K, 2, 2)``, the
+        distorted centroids of frame ``k`` in the two cameras."""
+        cams = self.calibrated
+        ideal = [c.model.undistort_pixels(seen[:, i]).reshape(-1, 2)
+                 for i, c in enumerate(cams)]
+        X, err = self._estimate_many(ideal[0], ideal[1])
+        fin = np.all(np.isfinite(X), axis=1)
+        depths = np.full((len(X), 2), np.nan)
+        for i, c in enumerate(cams):
+            depths[fin, i] = c.depth(X[fin])
+        statuses = ("ok", "ok")
+        return [self._verdict(float(stamps[j]), X[j], (float(depths[j, 0]),
+                                                       float(depths[j, 1])),
+                              float(err[j]), tuple((float(u), float(v)) for u, v in seen[j]),
+                              statuses, None)
+                for j in range(len(X))]
 
     def pixel_sigma_for(self, point: Sequence[float], sigma_m: float) -> float:
         """Centroid noise (px per coordinate) that gives a triangulation error of ``sigma_m``
