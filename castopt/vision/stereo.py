@@ -707,7 +707,7 @@ class StereoRig:
         """The measurement of an estimate ``point`` (its depths in the calibrated cameras and
         its reprojection error): the ray checks, then the blobs' size and shape if given."""
         cams = self.calibrated
-        if not (np.all(np.isfinite(point)) and min(depths) > self.config.ball_radius):
+        if not (all(math.isfinite(v) for v in point) and min(depths) > self.config.ball_radius):
             return StereoMeasurement(stamp, None, StereoStatus.INCONSISTENT,
                                      "the rays meet behind a camera (or not at all)", pixels,
                                      statuses)
@@ -913,11 +913,9 @@ class StereoRig:
         for i, c in enumerate(cams):
             depths[fin, i] = c.depth(X[fin])
         statuses = ("ok", "ok")
-        return [self._verdict(float(stamps[j]), X[j], (float(depths[j, 0]),
-                                                       float(depths[j, 1])),
-                              float(err[j]), tuple((float(u), float(v)) for u, v in seen[j]),
-                              statuses, None)
-                for j in range(len(X))]
+        return [self._verdict(t, point, d, e, (tuple(pa), tuple(pb)), statuses, None)
+                for t, point, d, e, (pa, pb) in zip(stamps.tolist(), X, depths.tolist(),
+                                                    err.tolist(), seen.tolist(), strict=True)]
 
     def pixel_sigma_for(self, point: Sequence[float], sigma_m: float) -> float:
         """Centroid noise (px per coordinate) that gives a triangulation error of ``sigma_m``
