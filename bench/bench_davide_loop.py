@@ -90,7 +90,7 @@ def main(quick: bool = False) -> None:
     for name in ("closed_loop", "resolve"):
         DavideLoop(make_controller(name, seed), _scenario(trials[0])).run()
     per = {name: {"wall": [], "cpu": [], "caught": [], "rtf": [], "rtf_cpu": [],
-                  "rtf_no_vision": []} for name in ("closed_loop", "resolve")}
+                  "rtf_no_vision": [], "vision_share": []} for name in ("closed_loop", "resolve")}
     sqp = {"seconds": [], "ok": []}
     for tr in trials:
         sc = _scenario(tr)
@@ -104,6 +104,8 @@ def main(quick: bool = False) -> None:
             p["rtf"].append(r.summary["real_time_factor"])
             p["rtf_cpu"].append(r.summary["real_time_factor_cpu"])
             p["rtf_no_vision"].append(r.summary["real_time_factor_without_vision"])
+            p["vision_share"].append(r.summary["wall_time_by_part"]["camera"]
+                                     / r.summary["wall_time"])
         static = DavideScenario(sc.target, (0.0, 0.0, 0.0), sc.noise_m, sc.mass_error,
                                 sc.attach_error, sc.wind, sc.seed)
         r = DavideLoop(make_controller("closed_loop", seed), static).run()
@@ -146,7 +148,8 @@ def main(quick: bool = False) -> None:
                           "real_time_factor_cpu_median": statistics.median(p["rtf_cpu"]),
                           "real_time_factor_without_vision_median":
                               statistics.median(p["rtf_no_vision"]),
-                          "real_time_factor_min": min(p["rtf"])}
+                          "real_time_factor_min": min(p["rtf"]),
+                          "vision_share_of_wall_median": statistics.median(p["vision_share"])}
     ratio_wall = dw_rs["median"] / dw_cl["median"]
     ratio_cpu = dc_rs["median"] / dc_cl["median"]
     figures["ratio_resolve_over_closed_loop"] = {"wall_median": ratio_wall,
@@ -173,7 +176,9 @@ decisions): wall clock and CPU time (``time.thread_time``) per decision, ms. Rat
 medians, re-solve over closed loop: {ratio_wall:.0f}x (wall), {ratio_cpu:.0f}x (CPU).
 Real-time factors: simulated time (0.48 s of observation before the throw, then the flight) over
 the wall time of the whole cast (stereo estimate of every frame, throw decision, decisions,
-plant), the same in CPU time, and without the stereo estimator (0.9 ms a frame, castopt.vision).
+plant), the same in CPU time, and without the stereo estimator (castopt.vision, render-free,
+32 frames measured at once by ``StereoRig.observe_many``): median
+{100 * statistics.median(cl['vision_share']):.0f} % of a closed-loop cast's wall time.
 
 Load average {load_before:.2f} before, {load_after:.2f} after (2 cores shared): the wall-clock
 p99 counts the waits for a core; the CPU p99 is the computation's.
