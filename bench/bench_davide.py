@@ -332,7 +332,10 @@ def main(quick: bool = False) -> None:
     notes = f"""
 Same problem every way: multiple shooting N = {N}, RK4 with one step per interval, tol {tol:g},
 expand, throwing angle fixed at {ALPHA0} rad, g = 0, {n} targets at distances
-{DISTANCES[0]}-{DISTANCES[1]} m, solved in order, each from the previous target's solution (the
+{DISTANCES[0]}-{DISTANCES[1]} m (chosen as one branch of optima: on 1.3-1.7 m the optimum
+changes its switching structure at a few targets, where the ways' warm starts end in different
+local optima up to 1.7e-3 s apart and a comparison at equal accuracy is not possible; the
+speed there is not measured here), solved in order, each from the previous target's solution (the
 first from the same simulated flight, cold; those cold solves are not in the table, see the
 JSON). castopt, the expert and the rockit functions run interleaved target by target; the
 rockit Ocp ways after them. Builds are excluded (castopt {build_castopt:.2f} s, expert
@@ -344,9 +347,9 @@ median is {ratio_best:.3g} x castopt's (above 1: castopt faster). Expert primal-
 = {ratio_expert:.3g}; expert at tol 1e-12 / castopt = {ratio_tight:.3g}; castopt's own IPOPT
 path / its SQP = {ratio_ipopt:.3g}; rockit to_function (IPOPT) / castopt = {ratio_fn:.3g}. The
 SQP fell back to IPOPT on {fallbacks} of the {n - 1} warm targets. Largest |tf - castopt's tf|
-over the warm targets [s]: {", ".join(f"{k}: {v:.1e}" for k, v in dev.items())}. Against the
-tol-1e-12 reference the SQP's tf differs by {dev[TIGHT]:.1e} s; IPOPT at tol {tol:g} stops with
-its tf about {dev[EXP]:.1e} s above (its tensions a little inside their bounds). Median
+over the warm targets [s]: {", ".join(f"{k}: {v:.2e}" for k, v in dev.items())}. Against the
+tol-1e-12 reference the SQP's tf differs by {dev[TIGHT]:.2e} s; IPOPT at tol {tol:g} stops with
+its tf about {dev[EXP]:.2e} s above (its tensions a little inside their bounds). Median
 iterations (warm targets): castopt SQP {np.median(c_it[1:]):.0f} Newton steps, castopt IPOPT
 {np.median(i_it[1:]):.0f}, expert primal-dual
 {np.median(e_it[1:]):.0f}, expert primal only {np.median(ep_it[1:]):.0f}, rockit parametric
