@@ -5,7 +5,9 @@ Every trial (issue 16's distribution, :mod:`castopt.sim.davide_montecarlo`) is f
 result has per controller the catch rate ``success`` with its 95 % Wilson interval ``ci95``,
 the same by group, the misses, the arrival times, the compute per decision and the real-time
 factor. ``--static`` draws static targets (speed 0); with ``--reference`` each static target's
-offline optimum is solved too (about a second each) and the arrival times are compared with it.
+offline optima are solved too (a few seconds each) and the arrival times are compared with
+them: the nominal model's global optimum, and the optimum of the plant flown (its mass,
+attachment points and wind) from the same throw, at the thrown angle and with the angle free.
 ``--out`` writes ``montecarlo_davide.md`` (table) and ``montecarlo_davide.json`` (every trial).
 """
 
@@ -39,8 +41,9 @@ def register(montecarlo: argparse.ArgumentParser, common: argparse.ArgumentParse
     p.add_argument("--max-wind", type=float, default=0.5,
                    help="largest wind [N] (blowing in half the trials)")
     p.add_argument("--reference", action="store_true",
-                   help="with --static: solve each target's offline optimum and compare the "
-                   "arrival times with it")
+                   help="with --static: solve each target's offline optima (the nominal "
+                   "model's; the plant's at the thrown angle and with the angle free) and "
+                   "compare the arrival times with them")
     p.add_argument("--pre-frames", type=int, default=8,
                    help="stereo frames seen before the throw (62.5 ms each)")
     p.add_argument("--table", default=None, help="DAVIDE lookup table (default lut/davide.h5)")
@@ -137,5 +140,14 @@ def text_davide(r: dict[str, Any], verbose: bool = False) -> dict[str, Any]:
             out["arrival within 2 % of the offline optimum [-]"] = {
                 name: [e["arrival_vs_reference"]["within_2_percent"],
                        e["arrival_vs_reference"]["n"]] for name, e in s.items()}
+        for key, words in (("plant_reference", "the plant's optimum at the thrown angle"),
+                           ("plant_free", "the plant's optimum, angle free")):
+            if any(e[f"arrival_vs_{key}"]["solved"] for e in s.values()):
+                out[f"arrival within 2 % of {words} [-]"] = {
+                    name: [e[f"arrival_vs_{key}"]["within_2_percent"],
+                           e[f"arrival_vs_{key}"]["n"]] for name, e in s.items()}
+                out[f"arrival over {words}, median / max [-]"] = {
+                    name: [e[f"arrival_vs_{key}"]["ratio_median"],
+                           e[f"arrival_vs_{key}"]["ratio_max"]] for name, e in s.items()}
     written(r, out)
     return out

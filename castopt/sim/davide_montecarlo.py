@@ -13,9 +13,22 @@ between controllers are not sampling noise of the scenarios).
 Reported per controller: the catch rate with its 95 % Wilson interval, over all trials and by
 group (static / moving, with / without wind), the miss distribution, the arrival time over the
 nominal's, the compute time per decision (pooled over every decision of every trial: median,
-p99, max), the real-time factor, the decisions that kept the last plan. With ``reference``, the
-offline optimum (:func:`castopt.lut.davide_seed.optimum_from_table`, refined and checked) of each
-*static* target gives the arrival time's ratio to it. Trials run in a process pool.
+p99, max), the real-time factor, the decisions that kept the last plan. With ``reference``, each
+*static* target has three offline optima the arrival time is compared with:
+
+- ``reference_tf``: the nominal model's global optimum
+  (:func:`castopt.lut.davide_seed.optimum_from_table`, refined and checked), which a plant with
+  another mass cannot reach;
+- ``plant_reference_tf``: the optimum of the plant flown (its mass, attachment points and
+  wind) from the same throw (the angle and the throw state of the cast) to the target at rest
+  (:meth:`castopt.online.davide_reference.PlantReference.at_angle`, from the cast's nominal
+  plan);
+- ``plant_free_tf``: the same with the throwing angle free
+  (:meth:`~castopt.online.davide_reference.PlantReference.free_angle`: a scan around the thrown
+  angle and the nominal optimum's angle, then a local solve).
+
+Each has its status; a failed reference is counted as failed (``NaN``), never replaced. Trials
+run in a process pool.
 """
 
 from __future__ import annotations
@@ -85,6 +98,50 @@ def _init_worker(overrides: dict[str, str], table: str | None, reference: bool) 
     solver = DavideMinTime.from_file(pf)
     _WORKER["seed"] = TableSeed(solver, table)
     _WORKER["reference"] = reference
+    _WORKER.pop("plant_reference", None)
+
+
+def plant_reference_solver(seed: Any) -> Any:
+    """The process's :class:`~castopt.online.davide_reference.PlantReference` of ``seed``'s
+    robot and grid (built on first use)."""
+    from castopt.online.davide_reference import PlantReference
+
+    ref = _WORKER.get("plant_reference")
+    st = seed.solver.settings
+    if ref is None or ref.geom != seed.solver.geom or ref.N != st.N:
+        ref = PlantReference(seed.solver.geom, st.N, refine_segments=st.refine_segments,
+                             refine_substeps=st.refine_substeps, check_steps=st.check_steps,
+                             defect_tol=st.defect_tol)
+        _WORKER["plant_reference"] = ref
+    return ref
+
+
+def plant_references(seed: Any, trial: dict[str, Any], alpha0: float, nominal: Any,
+                     optimum: Any = None) -> dict[str, Any]:
+    """The plant's own optima of a static trial thrown at ``alpha0`` with the nominal plan
+    ``nominal`` (a :class:`~castopt.online.davide_plan.Plan`): at that angle and with the
+    angle free (``optimum``: the nominal model's optimum, a
+    :class:`~castopt.models.davide_ocp.DavideResult`, whose angle is tried too). Returns the
+    row's ``plant_reference_*`` and ``plant_free_*`` entries (``tf`` NaN unless success)."""
+    from castopt.online.davide_reference import PlantModel
+
+    ref = plant_reference_solver(seed)
+    geom = seed.solver.geom
+    plant = PlantModel.from_errors(geom, trial["mass_error"], trial["attach_error"],
+                                   trial["wind"])
+    target = np.asarray(trial["target"], dtype=float)
+    fixed = ref.at_angle(plant, target, alpha0, nominal.u, nominal.N * nominal.h)
+    others = ()
+    if optimum is not None and optimum.success and optimum.grid is not None:
+        others = ((float(optimum.alpha0), optimum.grid.u, float(optimum.grid.tf)),)
+    free = ref.free_angle(plant, target, alpha0, fixed.grid, others=others)
+    out: dict[str, Any] = {}
+    for key, r in (("plant_reference", fixed), ("plant_free", free)):
+        out.update({f"{key}_tf": r.tf if r.success else math.nan,
+                    f"{key}_status": r.status.value, f"{key}_alpha0": r.alpha0,
+                    f"{key}_message": r.message, f"{key}_wall_s": r.wall_time})
+    out["plant_free_scan"] = free.scan
+    return out
 
 
 def run_trial(trial: dict[str, Any], controllers: tuple[str, ...] = CONTROLLERS,
@@ -105,12 +162,16 @@ def run_trial(trial: dict[str, Any], controllers: tuple[str, ...] = CONTROLLERS,
             "wind_N": float(math.hypot(*sc.wind))}
     ref_tf = math.nan
     ref_status = "not_run"
-    if reference and sc.speed == 0.0:
+    optimum = None
+    static_reference = bool(reference and sc.speed == 0.0)
+    if static_reference:
         from castopt.lut.davide_seed import optimum_from_table
 
         res = optimum_from_table(seed.solver, seed.table, np.asarray(sc.target))
+        optimum = res.result
         ref_tf = res.result.tf if res.result.success else math.nan
         ref_status = f"{res.result.status.value} ({res.source})"
+    plant_ref: dict[str, Any] = {}
     rows = []
     for name in controllers:
         ctrl = make_controller(name, seed)
@@ -123,6 +184,9 @@ def run_trial(trial: dict[str, Any], controllers: tuple[str, ...] = CONTROLLERS,
                        compute_s=[], compute_cpu_s=[])
             rows.append(row)
             continue
+        if static_reference and not plant_ref:  # every controller throws the same way
+            plant_ref = plant_references(seed, trial, ctrl.alpha0, ctrl.nominal, optimum)
+        row.update(plant_ref)
         s = r.summary
         after = [d for d in r.decisions if d.time >= 0.0 and d.compute_s > 0.0]
         comp = [d.compute_s for d in after]
@@ -246,6 +310,23 @@ def _stats(values: list[float] | np.ndarray, *qs: tuple[str, float]) -> dict[str
     return {k: float(np.percentile(v, q)) if v.size else math.nan for k, q in qs}
 
 
+def _versus(rows: list[dict[str, Any]], key: str) -> dict[str, Any]:
+    """The arrival over the reference ``key`` (``plant_reference`` or ``plant_free``) of the
+    rows that have one: ``n``, the statuses of every reference solved (failed ones counted,
+    not replaced), the ratio's median and max, ``|ratio - 1|``'s median and max, the count
+    within 2 %."""
+    solved = [r for r in rows if f"{key}_status" in r]
+    statuses: dict[str, int] = {}
+    for r in solved:
+        statuses[r[f"{key}_status"]] = statuses.get(r[f"{key}_status"], 0) + 1
+    ratio = np.array([r["arrival"] / r[f"{key}_tf"] for r in solved
+                      if math.isfinite(r[f"{key}_tf"])])
+    return {"n": int(ratio.size), "solved": len(solved), "statuses": statuses,
+            **_stats(ratio, ("ratio_median", 50), ("ratio_max", 100), ("ratio_min", 0)),
+            **_stats(np.abs(ratio - 1.0), ("median_abs", 50), ("max_abs", 100)),
+            "within_2_percent": int(np.sum(np.abs(ratio - 1.0) <= 0.02))}
+
+
 def summarise(rows: list[dict[str, Any]], controllers: tuple[str, ...]) -> dict[str, Any]:
     """Per controller: catch rates with Wilson intervals by group, the miss and arrival-time
     distributions, the compute time per decision, the real-time factor, the holds."""
@@ -272,6 +353,8 @@ def summarise(rows: list[dict[str, Any]], controllers: tuple[str, ...]) -> dict[
         entry["arrival_vs_reference"] = {
             "n": len(ref), **_stats(np.abs(ref), ("median_abs", 50), ("max_abs", 100)),
             "within_2_percent": int(sum(abs(v) <= 0.02 for v in ref))}
+        for key in ("plant_reference", "plant_free"):
+            entry[f"arrival_vs_{key}"] = _versus(thrown, key)
         comp = np.concatenate([np.asarray(r["compute_s"], dtype=float) for r in thrown]) \
             if thrown else np.zeros(0)
         entry["compute_per_decision_s"] = {"n": int(comp.size),
@@ -320,4 +403,33 @@ def markdown_table(result: dict[str, Any]) -> str:
             + f" | {1e3 * e['miss_m']['median']:.1f} | {1e3 * e['miss_m']['p90']:.1f} | "
               f"{e['arrival_over_nominal']['median']:.3f} | {1e3 * c['median']:.2f} / "
               f"{1e3 * c['p99']:.2f} | {e['real_time_factor']['median']:.0f} |")
+    if any(e["arrival_vs_reference"]["n"] or e["arrival_vs_plant_reference"]["solved"]
+           for e in s.values()):
+        lines += ["", reference_table(result)]
+    return "\n".join(lines)
+
+
+def reference_table(result: dict[str, Any]) -> str:
+    """The arrival times against the offline optima of the static targets (Markdown): the
+    nominal model's, the plant's at the thrown angle, the plant's with the angle free (the
+    ratio arrival / optimum: median, max, within 2 %), and the statuses of the plant's."""
+
+    def cell(v: dict[str, Any]) -> str:
+        if not v["n"]:
+            return "-"
+        return (f"{v['ratio_median']:.4f} / {v['ratio_max']:.4f}, "
+                f"{v['within_2_percent']}/{v['n']}")
+
+    def words(v: dict[str, Any]) -> str:
+        return ", ".join(f"{k} {n}" for k, n in sorted(v["statuses"].items())) or "-"
+
+    lines = ["| controller | within 2 % of the nominal model's optimum | arrival / plant optimum "
+             "at the thrown angle: median / max, within 2 % | arrival / plant optimum, angle "
+             "free: median / max, within 2 % | plant optimum statuses (thrown angle; free) |",
+             "|---|---|---|---|---|"]
+    for name, e in result["summary"].items():
+        nom = e["arrival_vs_reference"]
+        fixed, free = e["arrival_vs_plant_reference"], e["arrival_vs_plant_free"]
+        lines.append(f"| {name} | {nom['within_2_percent']}/{nom['n']} | {cell(fixed)} | "
+                     f"{cell(free)} | {words(fixed)}; {words(free)} |")
     return "\n".join(lines)
