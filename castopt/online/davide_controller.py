@@ -522,6 +522,13 @@ class ReplanController(_Estimating):
         the minimum-time program brakes with its cables saturated, and a goal that moved by a
         millimetre is reached at once only by arriving later; bounded, the correction
         compromises (``stalled``) and the next decisions finish the job.
+    arrival_pull
+        The correction's reference arrival is ``arrival_pull`` of the time left earlier than
+        the plan's (the tension reference stays the plan's): without it the minimum-deviation
+        correction keeps the arrival at the plan's, and a plant lighter than the nominal
+        model, which could arrive earlier, never does. Each decision moves the arrival
+        earlier only as far as the tensions' deviation from the plan is worth it; a plant
+        that cannot is held by the goal.
     **kwargs
         Filter and aim options (:class:`DavideControllerBase`).
 
@@ -535,8 +542,9 @@ class ReplanController(_Estimating):
     def __init__(self, seed: TableSeed, *, tf_weight: float = 1e5, penalty: float = 1e10,
                  ctol: float = 1e-6, max_iter: int = 10, qp_iter: int = 50,
                  max_delay: float = 0.005, max_delay_fraction: float = 0.02,
-                 **kwargs: Any) -> None:
+                 arrival_pull: float = 0.01, **kwargs: Any) -> None:
         super().__init__(seed, **kwargs)
+        self.arrival_pull = _check("arrival_pull", arrival_pull, 0.0, 0.5, "")
         self.max_delay_fraction = _check("max_delay_fraction", max_delay_fraction, 0.0, 10.0,
                                          "")
         self.max_delay = math.inf if max_delay == math.inf else _check(
@@ -566,6 +574,9 @@ class ReplanController(_Estimating):
             goal = np.r_[aim, vel]
             M = len(w)
             h = zref[-1]
+            if self.arrival_pull:  # the reference arrival earlier than the plan's
+                zref = zref.copy()
+                zref[-1] = h * (1.0 - self.arrival_pull)
             wt = np.r_[np.repeat(w * h, 3), self.tf_weight * float(np.sum(w)) ** 2]
             lo = np.r_[np.zeros(3 * M), 1e-4]
             delay = max(self.max_delay, self.max_delay_fraction * plan.remaining(time))
