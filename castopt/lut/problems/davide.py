@@ -20,11 +20,13 @@ times are those of its control grid.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 
+from castopt.errors import ParameterError
 from castopt.lut.adapters import BatchWorker, PointResult, TableAdapter, padded
 from castopt.lut.schema import FieldSpec
 from castopt.ocp.status import SolveStatus
@@ -49,7 +51,7 @@ class DavideTable(TableAdapter):
     """Adapter of the ``davide_3d`` minimum-time problem."""
 
     name = "davide"
-    version = 1
+    version = 2
     problem_kinds = ("davide_3d",)
     AXES = RADIAL
     ALT_AXES = (CARTESIAN,)
@@ -60,6 +62,9 @@ class DavideTable(TableAdapter):
                         doc="sweep minima continued along the batch"),
         "seed_dt": Field("float", 0.04, lower=1e-3, upper=0.2, unit="s",
                          doc="step of the simulated flights seeding the sweep"),
+        "relax_passes": Field("int", 4, lower=0, upper=64,
+                              doc="passes over a batch starting every point from its grid "
+                                  "neighbours' solutions (0: continuation only)"),
         "refine": Field("bool", False, doc="bang-bang refinement and check of every point"),
         "max_switches": Field("int", 16, lower=1, upper=200,
                               doc="slots for switching times per cable"),
@@ -91,8 +96,8 @@ class DavideTable(TableAdapter):
                       "per cable, instants where the tension changes level (NaN-padded)",
                       interpolate=False),
             FieldSpec("n_switches", (3,), "i4", "", "switches per cable", interpolate=False),
-            FieldSpec("basin_count", (), "i4", "", "throwing-angle basins tried",
-                      interpolate=False),
+            FieldSpec("basin_count", (), "i4", "", "starts solved with the angle free (basins "
+                      "continued, neighbours' solutions)", interpolate=False),
         )
 
     def attributes(self) -> dict[str, Any]:
@@ -127,7 +132,27 @@ class DavideTable(TableAdapter):
 
 
 class DavideWorker(BatchWorker):
-    """Builds the DAVIDE NLP once; continues throwing-angle basins along a batch."""
+    """Builds the DAVIDE NLP once; continues throwing-angle basins along a batch, then relaxes
+    the batch over grid neighbours.
+
+    The grid NLP has several local optima at one target, close in ``tf`` (switches one control
+    interval apart), and a continuation stays on the branch it follows; the branches of two
+    neighbouring targets need not be ordered alike (the fastest at one may continue to the
+    second fastest at the next). Every point of a batch therefore keeps a *pool* of its
+    ``basins`` fastest distinct local optima and starts from the pools of its grid neighbours
+    (``2 d`` of them, the axes ``+-1``): in the forward pass from the previous point's pool
+    (the continuation) and from the neighbours already solved, then in up to ``relax_passes``
+    passes over the batch (alternately backwards and forwards) from every pooled neighbour
+    solution it has not started from yet, until a pass changes no pool. A start from a
+    neighbour other than the previous point is solved by the active-set SQP alone (a probe: its
+    failure leaves the point's pool as it was). The table stores the fastest of the pool.
+    Nothing crosses a batch: a point's result depends only on the spec.
+    """
+
+    #: Two converged solutions are one local optimum when tf agrees to this [s] and alpha0 to
+    #: ``SAME_ALPHA`` [rad] (one branch re-solved from different starts agrees to ~1e-12 s).
+    SAME_TF = 1e-9
+    SAME_ALPHA = 1e-6
 
     def __init__(self, adapter: DavideTable) -> None:
         super().__init__(adapter)
@@ -136,11 +161,81 @@ class DavideWorker(BatchWorker):
         self.d = DavideMinTime.from_file(adapter.problem)
         self.opt = adapter.options
         self.radial = adapter.radial
+        self.shape = tuple(len(a.values) for a in adapter.axes)
+        self._reset()
+
+    def _reset(self, indices: np.ndarray | None = None, points: np.ndarray | None = None) -> None:
+        """Forget the last batch (and index the points of the next one)."""
+        self._index: dict[tuple[float, ...], int] = {}
+        if indices is not None and points is not None:
+            self._index = {tuple(np.asarray(p, dtype=float)): int(i)
+                           for p, i in zip(points, indices, strict=True)}
+        #: flat index -> [(solution, serial, source index)], fastest first
+        self._pool: dict[int, list[tuple[Any, int, int]]] = {}
+        self._tried: set[tuple[int, int]] = set()
+        self._serial = 0
 
     def _target(self, point: np.ndarray) -> np.ndarray:
         if self.radial:
             return np.array([float(point[0]), 0.0, float(point[1])])
         return np.asarray(point, dtype=float)
+
+    def _neighbours(self, index: int) -> list[int]:
+        """Flat indices of the points next to ``index`` on one axis (batch or not)."""
+        sub = np.unravel_index(index, self.shape)
+        out = []
+        for axis, n in enumerate(self.shape):
+            for step in (-1, 1):
+                k = int(sub[axis]) + step
+                if 0 <= k < n:
+                    nb = list(sub)
+                    nb[axis] = k
+                    out.append(int(np.ravel_multi_index(tuple(nb), self.shape)))
+        return out
+
+    def _add(self, index: int, sol: Any, source: int) -> bool:
+        """Put a converged solution into the point's pool; True if the pool changed."""
+        pool = self._pool.setdefault(index, [])
+        for other, _, _ in pool:
+            if (abs(sol.tf - other.tf) <= self.SAME_TF
+                    and abs(sol.statics["alpha0"] - other.statics["alpha0"]) <= self.SAME_ALPHA):
+                return False
+        self._serial += 1
+        pool.append((sol, self._serial, source))
+        pool.sort(key=lambda e: e[0].tf)
+        del pool[self.opt["basins"]:]
+        return any(e[1] == self._serial for e in pool)
+
+    def _pool_in(self, index: int, found: list[Any], source: int) -> int:
+        """Pool the converged of ``found`` (started from ``source``); their iterations."""
+        for sol in found:
+            if sol.success:
+                self._add(index, sol, source)
+        return sum(sol.iterations for sol in found)
+
+    def _probe(self, target: np.ndarray, start: Any) -> Any:
+        """A free-angle solve from a neighbour's solution (SQP only with ``method = "sqp"``)."""
+        d = self.d
+        if d.settings.method == "sqp":
+            return d.sqp.solve_grid(target, start.u, start.tf, start.statics["alpha0"],
+                                    free_alpha=True)
+        return d.solve_free(target, start)
+
+    def _from_neighbours(self, index: int, target: np.ndarray) -> tuple[bool, int, int]:
+        """Starts from the neighbours' pooled solutions the point has not started from:
+        ``(pool changed, iterations, starts)``."""
+        changed, iterations, starts = False, 0, 0
+        for j in self._neighbours(index):
+            for sol, serial, _ in list(self._pool.get(j, ())):
+                if (index, serial) in self._tried:
+                    continue
+                self._tried.add((index, serial))
+                found = self._probe(target, sol)
+                iterations += found.iterations
+                starts += 1
+                if found.success:
+                    changed |= self._add(index, found, j)
+        return changed, iterations, starts
 
     def _sweep(self, target: np.ndarray) -> tuple[list[Any], int]:
         from castopt.models.davide_ocp import bearing
@@ -163,30 +258,113 @@ class DavideWorker(BatchWorker):
         minima.sort(key=lambda i: (tf[i], i))
         return [sols[i] for i in minima[:self.opt["basins"]]], iterations
 
+    # ------------------------------------------------------------------ batch
+    def solve_batch(self, points: np.ndarray, indices: np.ndarray,
+                    warm_start: bool = True) -> dict[str, np.ndarray]:
+        """The forward pass of :class:`BatchWorker` (each point also started from its solved
+        neighbours), then the relaxation passes; ``warm_start=False``: cold points only."""
+        if not warm_start:
+            return super().solve_batch(points, indices, warm_start=False)
+        self._reset(indices, points)
+        try:
+            out = super().solve_batch(points, indices, warm_start=True)
+            self._relax(points, indices, out)
+        finally:
+            self._reset()
+        return out
+
+    def _relax(self, points: np.ndarray, indices: np.ndarray, out: dict[str, np.ndarray]) -> None:
+        """Relaxation passes; the rows whose fastest solution changed are rewritten in ``out``."""
+        from castopt.lut.schema import STATUS_CODE
+        from castopt.models.davide import check_target
+
+        rows = {int(i): r for r, i in enumerate(indices)}
+        first = {i: self._pool[i][0][1] for i in rows if self._pool.get(i)}
+        for p in range(self.opt["relax_passes"]):
+            order = list(rows)[::-1] if p % 2 == 0 else list(rows)
+            changed = False
+            for i in order:
+                r = rows[i]
+                t0 = time.perf_counter()
+                try:
+                    target = check_target(self._target(points[r]), self.d.geom)
+                except ParameterError:
+                    continue
+                moved, its, starts = self._from_neighbours(i, target)
+                changed |= moved
+                out["iterations"][r] += its
+                out["basin_count"][r] += starts
+                out["solve_time"][r] += time.perf_counter() - t0
+            if not changed:
+                break
+        success = STATUS_CODE[SolveStatus.SUCCESS.value]
+        for i, r in rows.items():
+            pool = self._pool.get(i)
+            if not pool or first.get(i) == pool[0][1]:
+                continue
+            t0 = time.perf_counter()
+            best, _, source = pool[0]
+            res = self._result(self._target(points[r]), best, int(out["iterations"][r]),
+                               int(out["basin_count"][r]))
+            out["iterations"][r] = res["iterations"]
+            out["solve_time"][r] += time.perf_counter() - t0
+            if not SolveStatus(res["status"]).success and out["status"][r] == success:
+                continue  # its refinement failed: the row keeps the checked forward solution
+            out["status"][r] = STATUS_CODE[SolveStatus(res["status"]).value]
+            out["warm_source"][r] = source
+            for spec in self.fields:
+                if spec.name in res and spec.name != "status":
+                    out[spec.name][r] = np.asarray(res[spec.name], dtype=spec.dtype)
+
+    # ------------------------------------------------------------------ point
     def solve_point(self, point: np.ndarray, warm: Any | None) -> PointResult:
         from castopt.models.davide import check_target
-        from castopt.models.davide_ocp import bearing, wrap
 
         d = self.d
         target = check_target(self._target(point), d.geom)
-        iterations = 0
+        index = self._index.get(tuple(np.asarray(point, dtype=float)), -1)
+        source = getattr(warm, "index", -1)
         starts = list(warm) if warm else []
-        if not starts:
-            starts, iterations = self._sweep(target)
-        found = [d.solve_free(target, st) for st in starts]
-        iterations += sum(s.iterations for s in found)
-        ok = [s for s in found if s.success]
-        if not ok and warm:
-            starts, it = self._sweep(target)
-            iterations += it
+        iterations, tried = 0, len(starts)
+        found: list[Any] = []
+        if starts:  # the previous point's pool, then the neighbours' (probes)
+            found = [self._probe(target, st) for st in starts]
+            iterations += self._pool_in(index, found, source)
+            self._tried.update((index, serial) for serial in getattr(warm, "serials", ()))
+        if index >= 0:
+            _, its, n = self._from_neighbours(index, target)
+            iterations += its
+            tried += n
+        if starts and not self._pool.get(index) and d.settings.method == "sqp":
+            # no probe converged: the previous point's pool again, IPOPT where the SQP fails
             found = [d.solve_free(target, st) for st in starts]
-            iterations += sum(s.iterations for s in found)
-            ok = [s for s in found if s.success]
-        if not ok:
+            iterations += self._pool_in(index, found, source)
+            tried += len(starts)
+        if not self._pool.get(index):  # the batch's first point, or nothing converged
+            starts, its = self._sweep(target)
+            found = [d.solve_free(target, st) for st in starts]
+            iterations += its + self._pool_in(index, found, -1)
+            tried += len(starts)
+        pool = self._pool.get(index)
+        if not pool:
             status = found[0].status if found else SolveStatus.UNREACHABLE
-            return PointResult(status=status, iterations=iterations,
-                               basin_count=len(starts))
-        best = min(ok, key=lambda s: s.tf)
+            self._pool.pop(index, None)
+            return PointResult(status=status, iterations=iterations, basin_count=tried)
+        res = self._result(target, pool[0][0], iterations, tried)
+        if res["status"] is not SolveStatus.SUCCESS:
+            self._pool.pop(index, None)
+            return res
+        res.warm = Pool([e[0] for e in pool], [e[1] for e in pool], index)
+        if index < 0:
+            self._pool.pop(index, None)
+        return res
+
+    def _result(self, target: np.ndarray, best: Any, iterations: int,
+                tried: int) -> PointResult:
+        """The table row of a converged grid solution (refined with ``refine = true``)."""
+        from castopt.models.davide_ocp import bearing, wrap
+
+        d = self.d
         tf = best.tf
         k = self.opt["max_switches"]
         u = best.u
@@ -195,7 +373,7 @@ class DavideWorker(BatchWorker):
             iterations += refined.iterations
             if not refined.success:
                 return PointResult(status=refined.status, iterations=iterations,
-                                   basin_count=len(starts))
+                                   basin_count=tried)
             tf = refined.tf
             times = refined.switching_times()
             lists = [times[name] for name in refined.control_names]
@@ -208,9 +386,17 @@ class DavideWorker(BatchWorker):
         switches = np.array([padded(v, k) for v in lists])
         counts = np.array([len(v) for v in lists])
         alpha = best.statics["alpha0"]
-        res = PointResult(status=SolveStatus.SUCCESS, tf=tf, alpha0=alpha,
-                          alpha0_relative=wrap(alpha - bearing(target)), x=best.x, u=u,
-                          switching_times=switches, n_switches=counts,
-                          iterations=iterations, basin_count=len(starts))
-        res.warm = ok
-        return res
+        return PointResult(status=SolveStatus.SUCCESS, tf=tf, alpha0=alpha,
+                           alpha0_relative=wrap(alpha - bearing(target)), x=best.x, u=u,
+                           switching_times=switches, n_switches=counts,
+                           iterations=iterations, basin_count=tried)
+
+
+class Pool(list):
+    """A point's pooled solutions (fastest first), the next point's warm start: ``serials``
+    name them in the batch's pools, ``index`` is the point's flat index."""
+
+    def __init__(self, solutions: list[Any], serials: list[int], index: int) -> None:
+        super().__init__(solutions)
+        self.serials = tuple(serials)
+        self.index = index
