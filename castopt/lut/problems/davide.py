@@ -9,9 +9,14 @@ adds ``phi`` to the optimal throwing angle, with the same tensions and ``tf``. T
 
 **Solve per point.** The throwing angle is not convex: the first point of every batch sweeps
 ``sweep_angles`` fixed angles relative to the target bearing (each seeded by a simulated flight)
-and starts a free-angle solve from each of the ``basins`` best local minima of that sweep. Every
-later point of the batch continues each of these basins from the previous point's solution
-(warm start) and keeps the fastest; if every continuation fails it sweeps again. ``refine = true``
+and starts a free-angle solve from each of the ``basins`` best local minima of that sweep. The
+grid NLP also has several local optima at one target, a few tenths of a millisecond to a few
+milliseconds apart in ``tf`` (a switch one control interval earlier or later), and a
+continuation follows one of them; so every point keeps a pool of its ``basins`` fastest distinct
+optima, started from the previous point's pool (the continuation) and from the pools of its grid
+neighbours in the batch, and ``relax_passes`` passes over the batch start every point from the
+neighbours' pooled solutions it has not started from, until no pool changes (see
+:class:`DavideWorker`). If nothing converges at a point it sweeps again. ``refine = true``
 adds the bang-bang switching-time refinement and its independent check (exact switching times,
 about a minute per point); by default the multiple-shooting solution is stored and the switching
 times are those of its control grid.
@@ -59,7 +64,7 @@ class DavideTable(TableAdapter):
         "sweep_angles": Field("int", 8, lower=2, upper=256,
                               doc="fixed throwing angles of a batch's first sweep"),
         "basins": Field("int", 2, lower=1, upper=8,
-                        doc="sweep minima continued along the batch"),
+                        doc="distinct local optima kept per point (sweep minima, continued)"),
         "seed_dt": Field("float", 0.04, lower=1e-3, upper=0.2, unit="s",
                          doc="step of the simulated flights seeding the sweep"),
         "relax_passes": Field("int", 4, lower=0, upper=64,
@@ -143,7 +148,8 @@ class DavideWorker(BatchWorker):
     (``2 d`` of them, the axes ``+-1``): in the forward pass from the previous point's pool
     (the continuation) and from the neighbours already solved, then in up to ``relax_passes``
     passes over the batch (alternately backwards and forwards) from every pooled neighbour
-    solution it has not started from yet, until a pass changes no pool. A start from a
+    solution it has not started from yet (except one continued from this point that kept its
+    start's bang-bang structure: it leads back), until a pass changes no pool. A start from a
     neighbour other than the previous point is solved by the active-set SQP alone (a probe: its
     failure leaves the point's pool as it was). The table stores the fastest of the pool.
     Nothing crosses a batch: a point's result depends only on the spec.
@@ -170,7 +176,8 @@ class DavideWorker(BatchWorker):
         if indices is not None and points is not None:
             self._index = {tuple(np.asarray(p, dtype=float)): int(i)
                            for p, i in zip(points, indices, strict=True)}
-        #: flat index -> [(solution, serial, source index)], fastest first
+        #: flat index -> [(solution, serial, source index, same levels as its start)],
+        #: fastest first
         self._pool: dict[int, list[tuple[Any, int, int]]] = {}
         self._tried: set[tuple[int, int]] = set()
         self._serial = 0
@@ -193,24 +200,33 @@ class DavideWorker(BatchWorker):
                     out.append(int(np.ravel_multi_index(tuple(nb), self.shape)))
         return out
 
-    def _add(self, index: int, sol: Any, source: int) -> bool:
-        """Put a converged solution into the point's pool; True if the pool changed."""
+    def _levels(self, sol: Any) -> np.ndarray:
+        """Which tensions of a grid solution are above half of ``u_max`` (its bang-bang
+        structure on the grid)."""
+        return np.asarray(sol.u) > 0.5 * self.d.geom.u_max
+
+    def _add(self, index: int, sol: Any, source: int, start: Any = None) -> bool:
+        """Put a converged solution (solved from ``start`` of point ``source``) into the
+        point's pool; True if the pool changed."""
         pool = self._pool.setdefault(index, [])
-        for other, _, _ in pool:
+        for other, *_ in pool:
             if (abs(sol.tf - other.tf) <= self.SAME_TF
                     and abs(sol.statics["alpha0"] - other.statics["alpha0"]) <= self.SAME_ALPHA):
                 return False
         self._serial += 1
-        pool.append((sol, self._serial, source))
+        same = start is not None and bool(np.array_equal(self._levels(sol), self._levels(start)))
+        pool.append((sol, self._serial, source, same))
         pool.sort(key=lambda e: e[0].tf)
         del pool[self.opt["basins"]:]
         return any(e[1] == self._serial for e in pool)
 
-    def _pool_in(self, index: int, found: list[Any], source: int) -> int:
-        """Pool the converged of ``found`` (started from ``source``); their iterations."""
-        for sol in found:
+    def _pool_in(self, index: int, found: list[Any], source: int,
+                 starts: list[Any] | None = None) -> int:
+        """Pool the converged of ``found`` (solved from ``starts`` of point ``source``); their
+        iterations."""
+        for k, sol in enumerate(found):
             if sol.success:
-                self._add(index, sol, source)
+                self._add(index, sol, source, starts[k] if starts else None)
         return sum(sol.iterations for sol in found)
 
     def _probe(self, target: np.ndarray, start: Any) -> Any:
@@ -226,15 +242,18 @@ class DavideWorker(BatchWorker):
         ``(pool changed, iterations, starts)``."""
         changed, iterations, starts = False, 0, 0
         for j in self._neighbours(index):
-            for sol, serial, _ in list(self._pool.get(j, ())):
-                if (index, serial) in self._tried:
+            for sol, serial, src, same in list(self._pool.get(j, ())):
+                # a solution continued from this point with the structure of its start leads
+                # back to where it started (6 of 185 such starts changed a pool in a measured
+                # batch, none its fastest); one whose structure changed on the way may not
+                if (index, serial) in self._tried or (src == index and same):
                     continue
                 self._tried.add((index, serial))
                 found = self._probe(target, sol)
                 iterations += found.iterations
                 starts += 1
                 if found.success:
-                    changed |= self._add(index, found, j)
+                    changed |= self._add(index, found, j, sol)
         return changed, iterations, starts
 
     def _sweep(self, target: np.ndarray) -> tuple[list[Any], int]:
@@ -303,7 +322,7 @@ class DavideWorker(BatchWorker):
             if not pool or first.get(i) == pool[0][1]:
                 continue
             t0 = time.perf_counter()
-            best, _, source = pool[0]
+            best, _, source, _ = pool[0]
             res = self._result(self._target(points[r]), best, int(out["iterations"][r]),
                                int(out["basin_count"][r]))
             out["iterations"][r] = res["iterations"]
@@ -329,7 +348,7 @@ class DavideWorker(BatchWorker):
         found: list[Any] = []
         if starts:  # the previous point's pool, then the neighbours' (probes)
             found = [self._probe(target, st) for st in starts]
-            iterations += self._pool_in(index, found, source)
+            iterations += self._pool_in(index, found, source, starts)
             self._tried.update((index, serial) for serial in getattr(warm, "serials", ()))
         if index >= 0:
             _, its, n = self._from_neighbours(index, target)
@@ -338,7 +357,7 @@ class DavideWorker(BatchWorker):
         if starts and not self._pool.get(index) and d.settings.method == "sqp":
             # no probe converged: the previous point's pool again, IPOPT where the SQP fails
             found = [d.solve_free(target, st) for st in starts]
-            iterations += self._pool_in(index, found, source)
+            iterations += self._pool_in(index, found, source, starts)
             tried += len(starts)
         if not self._pool.get(index):  # the batch's first point, or nothing converged
             starts, its = self._sweep(target)

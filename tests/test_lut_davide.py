@@ -1,0 +1,150 @@
+"""The DAVIDE table worker: pools of local optima, relaxation over grid neighbours."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from castopt.lut.adapters import BatchWorker
+from castopt.lut.build import batch_indices, grid_points
+from castopt.lut.problems.davide import DavideWorker
+from castopt.lut.spec import load_spec
+from castopt.models.davide import DavideGeometry
+from castopt.ocp.status import SolveStatus
+
+N = 40
+
+
+@dataclass
+class Toy:
+    """A converged grid solution of the toy: ``branch`` at grid point ``at``."""
+
+    branch: str
+    at: int
+    tf: float
+    alpha: float
+    success: bool = True
+    iterations: int = 1
+    status: SolveStatus = SolveStatus.SUCCESS
+    x: np.ndarray = field(default_factory=lambda: np.zeros((N + 1, 6)))
+
+    @property
+    def u(self) -> np.ndarray:
+        """Full tension on the first ``k`` intervals, ``k`` set by the branch."""
+        u = np.zeros((N, 3))
+        u[:{"A": 10, "B": 11}[self.branch]] = 10.0
+        return u
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.linspace(0.0, self.tf, N + 1)
+
+    @property
+    def statics(self) -> dict[str, float]:
+        return {"alpha0": self.alpha}
+
+
+#: tf of branches A and B at the three distances; B is faster everywhere but the continuation
+#: starts on A, and A ends at the last point (a start on A converges to B there)
+TF = {"A": (1.10, 1.20, np.inf), "B": (1.05, 1.15, 1.30)}
+
+
+class ToyWorker(DavideWorker):
+    """The worker's batch logic on a toy landscape (no NLP): a start on a branch converges to
+    the same branch at the new point, unless the branch does not exist there."""
+
+    def __init__(self, adapter) -> None:  # noqa: D107 - no NLP built
+        BatchWorker.__init__(self, adapter)
+        self.d = type("D", (), {"geom": DavideGeometry(), "settings": None})()
+        self.d.solve_free = self._continue
+        self.opt = adapter.options
+        self.radial = adapter.radial
+        self.shape = tuple(len(a.values) for a in adapter.axes)
+        self.starts: list[tuple[str, int, int]] = []
+        self._reset()
+
+    def _at(self, target: np.ndarray) -> int:
+        return int(np.argmin(np.abs(np.array([1.0, 1.5, 2.0]) - target[0])))
+
+    def _continue(self, target: np.ndarray, start: Toy) -> Toy:
+        i = self._at(target)
+        self.starts.append((start.branch, start.at, i))
+        branch = start.branch if np.isfinite(TF[start.branch][i]) else "B"
+        return Toy(branch, i, TF[branch][i], 5.3 if branch == "A" else 5.4)
+
+    def _probe(self, target: np.ndarray, start: Toy) -> Toy:
+        return self._continue(target, start)
+
+    def _sweep(self, target: np.ndarray) -> tuple[list[Toy], int]:
+        i = self._at(target)
+        return [Toy("A", i, TF["A"][i], 5.3)], 8
+
+
+def _toy_batch(relax_passes: int) -> tuple[ToyWorker, dict[str, np.ndarray]]:
+    spec = load_spec("davide", {"grid.distance.start": "1.0", "grid.distance.stop": "2.0",
+                                "grid.distance.num": "3", "grid.height.num": "1",
+                                "grid.height.start": "0.0", "grid.height.stop": "0.0",
+                                "table.batch_size": "3",
+                                "options.relax_passes": str(relax_passes)})
+    worker = ToyWorker(spec.table_adapter)
+    idx = batch_indices(spec)[0]
+    return worker, worker.solve_batch(grid_points(spec, idx), idx)
+
+
+def test_relaxation_carries_a_faster_branch_back_along_the_batch():
+    # without relaxation the continuation keeps branch A until it ends
+    _, cont = _toy_batch(0)
+    np.testing.assert_allclose(cont["tf"], [1.10, 1.20, 1.30])
+    worker, out = _toy_batch(4)
+    np.testing.assert_allclose(out["tf"], [1.05, 1.15, 1.30])
+    np.testing.assert_allclose(out["alpha0"], 5.4)
+    # the rows rewritten by the relaxation name the neighbour that gave their solution
+    assert out["warm_source"].tolist() == [1, 2, 1]
+    assert (out["status"] == 0).all()
+    # point 1 started from point 2's B once; a solution continued from a point is never
+    # started back at that point when it kept the structure of its start (2 -> 1 -> 2 on B);
+    # point 2's B, continued from 1's A, changed structure and is started at 1
+    assert worker.starts.count(("B", 2, 1)) == 1
+    assert ("B", 1, 2) not in worker.starts and ("A", 1, 0) not in worker.starts
+    # the relaxation's starts are counted on the point
+    assert out["basin_count"][0] > cont["basin_count"][0]
+
+
+def test_pool_keeps_the_fastest_distinct_optima():
+    worker, _ = _toy_batch(0)
+    worker._reset(np.array([0]), np.array([[1.0, 0.0]]))
+    assert worker._add(0, Toy("A", 0, 1.2, 5.3), -1)
+    assert not worker._add(0, Toy("A", 0, 1.2 + 1e-12, 5.3), -1)  # the same optimum again
+    assert worker._add(0, Toy("B", 0, 1.1, 5.4), 1)
+    assert not worker._add(0, Toy("C", 0, 1.3, 5.5), 1)  # slower than both (basins = 2)
+    assert [e[0].branch for e in worker._pool[0]] == ["B", "A"]
+    assert [e[2] for e in worker._pool[0]] == [1, -1]
+
+
+def test_neighbours_on_each_axis():
+    worker, _ = _toy_batch(0)
+    worker.shape = (3, 4)
+    assert sorted(worker._neighbours(5)) == [1, 4, 6, 9]
+    assert sorted(worker._neighbours(0)) == [1, 4]
+    assert sorted(worker._neighbours(11)) == [7, 10]
+
+
+# The tf of the DAVIDE table at commit d4d7512 (IPOPT continuation, 25-point batches) at grid
+# points where the SQP continuation of the 50-point batches stopped on a slower branch (by
+# 0.06-2.5 ms); a reference check of these points only (flat index: distance * 8 + height).
+OLD_TF = {63: 1.1605439686316075, 71: 1.166271544984563, 75: 1.1173375375722727,
+          79: 1.1720276170809207, 81: 1.135189560982026}
+
+
+@pytest.mark.slow
+def test_first_batch_of_the_table_is_as_fast_as_the_ipopt_table_at_reference_points():
+    spec = load_spec("davide")
+    idx = batch_indices(spec)[0]
+    assert set(OLD_TF) <= set(int(i) for i in idx)
+    out = spec.table_adapter.make_worker().solve_batch(grid_points(spec, idx), idx)
+    tf = dict(zip((int(i) for i in idx), out["tf"], strict=True))
+    assert (out["status"] == 0).all()
+    for i, old in OLD_TF.items():
+        assert tf[i] <= old + 1e-6, (i, tf[i], old)
