@@ -148,3 +148,33 @@ def test_first_batch_of_the_table_is_as_fast_as_the_ipopt_table_at_reference_poi
     assert (out["status"] == 0).all()
     for i, old in OLD_TF.items():
         assert tf[i] <= old + 1e-6, (i, tf[i], old)
+
+
+
+# Target k = 1 of bench/bench_davide_seed.py (random_targets(20)[1]: distance 1.431 m, height
+# -0.186 m, bearing +50 deg). Its grid optima 1.128166 s (alpha0 - bearing = 5.526 rad, reached
+# from the sweep minimum at 5.629) and 1.129255 s (5.532, reached only from the sweep angle
+# 5.890 next to it) refine to 1.126785 s and 1.126725 s: the global search started from the
+# minimum only and refined only the fastest grid optimum.
+TARGET_1 = np.array([0.9126990784185962, 1.1020388911767185, -0.18617967273762992])
+REFINED_TF_1 = 1.126724653  # the table-seeded optimum (bench/results/davide_seed.md)
+
+
+def test_global_search_refines_the_grid_optima_next_to_the_sweep_minimum():
+    import math
+
+    from castopt.models.davide_ocp import DavideMinTime
+    from castopt.problems import load_problem_file
+
+    solver = DavideMinTime.from_file(load_problem_file("davide_3d"))
+    # the three angles of the 24-point sweep around its best minimum (a 24-point sweep is the
+    # same search, about 20 s; its local minima elsewhere are 0.37 s slower)
+    rel = (np.array([20, 21, 22]) + 0.5) * 2 * math.pi / 24
+    sw = solver.sweep(TARGET_1, relative=rel)
+    assert int(np.nanargmin(sw.tf)) == 1
+    res = solver.optimise(TARGET_1, sweep=sw)
+    assert res.success
+    assert res.tf == pytest.approx(REFINED_TF_1, abs=1e-6)
+    assert res.alpha0_relative == pytest.approx(5.5341, abs=1e-3)
+    # the free solves from the minimum and from each neighbouring angle are all recorded
+    assert len(res.candidates) == 3

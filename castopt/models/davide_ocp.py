@@ -66,6 +66,12 @@ IN_PLANE_TOL = 1e-3
 ALPHA0_BOUND = 4 * math.pi
 #: Solvers of the warm-started grid solves (SolverSettings.method).
 METHODS = ("sqp", "ipopt")
+#: The global search refines up to this many of its fastest distinct grid optima, those within
+#: ``REFINE_MARGIN`` (relative) of the fastest, and keeps the fastest refined one: the grid's
+#: order need not be the refined order (target (1.431, -0.186) at bearing 50 deg: grid optima
+#: 1.128166 s and 1.129255 s refine to 1.126785 s and 1.126725 s).
+REFINE_CANDIDATES = 3
+REFINE_MARGIN = 0.01
 
 
 @dataclass(frozen=True)
@@ -662,18 +668,32 @@ class DavideMinTime:
                             math.inf, sweep, msg)
 
     def optimise(self, target: np.ndarray, sweep: SweepResult | None = None) -> DavideResult:
-        """Global minimum time over the throwing angle (sweep, local solves, refinement)."""
+        """Global minimum time over the throwing angle (sweep, local solves, refinement).
+
+        A free-angle local solve starts from each of the sweep's ``local_starts`` best minima
+        and from the sweep angles on either side of each (the grid NLP has several local optima
+        between two sweep angles, and a free solve from a neighbouring angle may reach another
+        one); of the distinct grid optima found, up to :data:`REFINE_CANDIDATES` of the fastest
+        (within :data:`REFINE_MARGIN` of the fastest) are refined and checked, and the fastest
+        successful refinement is the answer (the first candidate's failure when none succeeds).
+        """
         target = check_target(target, self.geom)
         why = self.out_of_reach(target)
         if why:
             return self._unreachable(target, None, why)
         sw = sweep if sweep is not None else self.sweep(target)
-        starts = sw.best(self.settings.local_starts)
-        if not starts:
+        minima = sw.best(self.settings.local_starts)
+        if not minima:
             return self._failed(target, bearing(target), None, sw)
+        n = len(sw.tf)
+        order: list[int] = []
+        for i in minima:
+            for j in (i, (i - 1) % n, (i + 1) % n):
+                if j not in order and sw.solutions[j] is not None:
+                    order.append(j)
         candidates: list[dict[str, Any]] = []
-        best: Solution | None = None
-        for i in starts:
+        grids: list[Solution] = []
+        for i in order:
             start = sw.solutions[i]
             assert start is not None
             sol = self.solve_free(target, start)
@@ -682,10 +702,14 @@ class DavideMinTime:
                                "alpha0": sol.statics["alpha0"]})
             if not sol.success or sol.tf > start.tf + 1e-9:
                 sol = start  # the free solve must not lose the sweep's point
-            if best is None or sol.tf < best.tf:
-                best = sol
-        assert best is not None
-        return self._finish(target, best, None, sw, candidates)
+            if not any(_same_optimum(sol, g) for g in grids):
+                grids.append(sol)
+        grids.sort(key=lambda g: g.tf)
+        chosen = [g for g in grids if g.tf <= grids[0].tf * (1 + REFINE_MARGIN)]
+        results = [self._finish(target, g, None, sw, candidates)
+                   for g in chosen[:REFINE_CANDIDATES]]
+        ok = [r for r in results if r.success]
+        return min(ok, key=lambda r: r.tf) if ok else results[0]
 
     def continue_from(self, target: np.ndarray, previous: DavideResult,
                       rotate_by: float = 0.0) -> DavideResult:
@@ -708,6 +732,13 @@ class DavideMinTime:
         if not sol.success:
             return self.optimise(target)
         return self._finish(target, sol, None, None, [])
+
+
+def _same_optimum(a: Solution, b: Solution) -> bool:
+    """True when two grid solutions are one optimum: tf within 1e-9 s and the throwing angle
+    within 1e-6 rad (modulo a turn)."""
+    da = math.remainder(a.statics["alpha0"] - b.statics["alpha0"], 2 * math.pi)
+    return abs(a.tf - b.tf) <= 1e-9 and abs(da) <= 1e-6
 
 
 def solve_or_raise(result: DavideResult) -> DavideResult:
