@@ -202,7 +202,8 @@ def test_the_davide_bar_completes_stages_that_needed_fewer_solves(capsys, progre
                              solve_fixed=lambda *a, **k: sol, solve_free=lambda *a, **k: sol,
                              refine=lambda *a, **k: (sol, 0.0))
     total = _planned_solves(solver, fixed=False)
-    assert total == 4 + 2 * 7 + 3 + 1 == 22
+    # each of the 3 minima from its own and its 2 neighbouring angles; up to 3 refinements
+    assert total == 4 + 2 * 7 + 3 * 3 + 3 == 30
     with _progress.Bar(True, "davide_3d", total, "solve") as b:
         _count_solves(solver, b, fixed=False)
         for _ in range(10):  # 10 of the 18 planned sweep solves
@@ -210,8 +211,8 @@ def test_the_davide_bar_completes_stages_that_needed_fewer_solves(capsys, progre
         assert b.n == 10
         solver.solve_free()  # the local stage starts: the sweep counts as done
         assert b.n == 18 + 1
-        solver.refine()  # one of three local solves ran: the refinement completes the count
-        assert b.n == total
+        solver.refine()  # one of nine local solves ran: the refinements' stage starts
+        assert b.n == 18 + 9 + 1 == total - 2
     assert "best tf 1.5 s" in capsys.readouterr().err
 
 

@@ -174,3 +174,26 @@ def test_radial_symmetry_three_distances_eight_bearings(solver) -> None:
             tfs.append(res.tf)
         tfs = np.array(tfs)
         assert (tfs.max() - tfs.min()) / tfs.mean() < 1e-6, (d, tfs)
+
+
+def test_an_unverified_refinement_better_than_the_grid_is_the_answer(monkeypatch):
+    """A refinement that ends ``not_bang_bang`` after inserting the arcs the switching function
+    asked for, lower than the grid and passing the independent check, is the answer with that
+    status: its message said 'the solution with that arc is returned' while the result was the
+    grid's tf (1.15833 s instead of 1.1571093 s on (1.52, 0.3, 0.1) with method ipopt)."""
+    from types import SimpleNamespace
+
+    from castopt.ocp.status import SolveStatus
+
+    s = DavideMinTime.from_file(load_problem_file("davide_3d"))
+    grid = SimpleNamespace(tf=1.15833, statics={"alpha0": 5.62}, success=True)
+    arc = SimpleNamespace(duration=0.1, levels=(0.0, 10.0, 0.0), t_start=0.0)
+    refined = SimpleNamespace(status=SolveStatus.NOT_BANG_BANG, success=False, tf=1.1571093,
+                              arcs=(arc,) * 14, statics={"alpha0": 5.63},
+                              message="confirmed: ...", return_status="", iterations=3)
+    monkeypatch.setattr(s, "refine", lambda g, fix_alpha0=None: (refined, math.inf))
+    for defect, tf in ((6e-11, 1.1571093), (1e-3, 1.15833)):
+        monkeypatch.setattr(s, "check", lambda r, d=defect: d)
+        res = s._finish(TARGET, grid, None, None, [])
+        assert res.status is SolveStatus.NOT_BANG_BANG and res.tf == tf
+        assert ("best point the refinement found" in res.message) == (tf < grid.tf)

@@ -337,13 +337,13 @@ def test_cli_solve_time_excludes_loading_the_kernels(capsys, monkeypatch):
     import time
 
     from castopt.cli import main
-    from castopt.models.davide_sqp import DavideSQP
+    from castopt.models.davide_ocp import DavideMinTime
 
     def slow_load(self):
         time.sleep(1.0)  # what the numba cache costs a fresh process, made unmistakable
         return 1.0
 
-    monkeypatch.setattr(DavideSQP, "load_kernels", slow_load)
+    monkeypatch.setattr(DavideMinTime, "load_kernels", slow_load)
     code = main(["solve", "davide_3d", "-q", "--json", "--target", "1.1", "0.9", "0.1"])
     res = json.loads(capsys.readouterr().out)
     assert code == 0 and res["global_method"] == "table"

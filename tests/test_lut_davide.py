@@ -178,3 +178,19 @@ def test_global_search_refines_the_grid_optima_next_to_the_sweep_minimum():
     assert res.alpha0_relative == pytest.approx(5.5341, abs=1e-3)
     # the free solves from the minimum and from each neighbouring angle are all recorded
     assert len(res.candidates) == 3
+
+
+def test_a_one_point_axis_gives_its_only_value_as_the_corner():
+    """A table with one height (``grid.height.num = 1``) used to fail in the corner lookup
+    (the index clipped to len - 2 = -1: 'invalid entry in coordinates array')."""
+    from types import SimpleNamespace
+
+    from castopt.lut.davide_seed import _corners
+
+    axes = (SimpleNamespace(values=np.array([1.0, 1.5, 2.0])), SimpleNamespace(
+        values=np.array([0.0])))
+    table = SimpleNamespace(axes=axes, grid_shape=(3, 1), valid=np.ones(3, dtype=bool))
+    assert _corners(table, np.array([1.2, 0.0])) == [0, 1]
+    assert _corners(table, np.array([1.9, 0.0])) == [2, 1]
+    table.valid[2] = False
+    assert _corners(table, np.array([1.9, 0.0])) == [1]

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 import time
 from typing import Any
 
@@ -42,11 +44,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _planned_solves(solver: Any, fixed: bool) -> int:
     """Solves of a run at most: a fixed angle, one grid solve and the refinement; else the sweep
     (each angle from a simulated flight, then warm-started from its neighbours twice round the
-    circle in both directions), the local solves and the refinement."""
+    circle in both directions), the local solves and the refinements."""
     if fixed:
         return 2
     m = solver.settings.sweep_points
-    return m + 2 * (2 * m - 1) + solver.settings.local_starts + 1
+    # each sweep minimum is re-solved from its own and its two neighbouring angles, and up to
+    # three distinct grid optima are refined
+    return m + 2 * (2 * m - 1) + 3 * solver.settings.local_starts + 3
 
 
 def _count_solves(solver: Any, progress: Bar, fixed: bool) -> None:
@@ -77,7 +81,7 @@ def _count_solves(solver: Any, progress: Bar, fixed: bool) -> None:
     solver.solve_fixed = counted(solver.solve_fixed, "grid solve" if fixed else "sweep")
     solver.solve_free = counted(solver.solve_free, "local solves (angle free)", sweep_end)
     solver.refine = counted(solver.refine, "bang-bang refinement",
-                            sweep_end + (0 if fixed else settings.local_starts))
+                            sweep_end + (0 if fixed else 3 * settings.local_starts))
 
 
 def _table(args: argparse.Namespace, solver: Any) -> tuple[Any, str]:
@@ -127,9 +131,12 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     fixed = args.throw_angle is not None
     table, table_note = (None, "") if fixed or args.no_table else _table(args, solver)
     seeded = None
-    # the compiled kernels load once per process (numba's cache, 0.5-1 s): before the clock,
-    # so that solve_time_s is the solve alone
-    kernel_s = solver.sqp.load_kernels() if solver.settings.method == "sqp" else 0.0
+    # the compiled kernels load once per process (numba's cache, 0.5-1 s; compiled on the
+    # first run, ~30 s): before the clock, so that solve_time_s is the solve alone
+    kernel_s = solver.load_kernels()
+    if kernel_s > 5.0 and not getattr(args, "quiet", False):
+        print(f"castopt: compiled the numba kernels in {kernel_s:.1f} s (cached: later runs "
+              "load them in about a second)", file=sys.stderr)
     with bar(args, "davide_3d", total=_planned_solves(solver, fixed), unit="solve") as progress:
         _count_solves(solver, progress, fixed)
         t0 = time.perf_counter()
@@ -164,7 +171,7 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
                                      table_note or "--no-table: full global search")
         if seeded is not None:
             out["table_seeds"] = seeded.seeds
-    out["throw_angle"] = res.alpha0
+    out["throw_angle"] = float(np.remainder(res.alpha0, 2.0 * math.pi))  # [0, 2 pi)
     out["throw_angle_relative"] = res.alpha0_relative
     if res.sweep is not None:
         out["sweep"] = {"alpha0_relative": res.sweep.relative.tolist(),

@@ -99,6 +99,9 @@ def _corners(table: LookupTable, q: np.ndarray) -> list[int]:
     idx = []
     for a, v in zip(table.axes, q, strict=True):
         vals = np.asarray(a.values, dtype=float)
+        if len(vals) == 1:  # a one-point axis: its only value is every cell's corner
+            idx.append((0,))
+            continue
         i = int(np.clip(np.searchsorted(vals, v) - 1, 0, len(vals) - 2))
         idx.append((i, i + 1))
     spans = [float(a.values[-1] - a.values[0]) or 1.0 for a in table.axes]

@@ -23,6 +23,7 @@ Angles where the target lies in the platform plane (``sin(beta - alpha0) = 0``) 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -567,6 +568,18 @@ class DavideMinTime:
         sol.message = note
         return sol, ""
 
+    def load_kernels(self) -> float:
+        """Load every compiled kernel a solve uses (numba's cache; compiled on a first run):
+        the SQP's (with ``method = "sqp"``) and the re-integration of the independent check;
+        returns the seconds it took (so that a timed solve after it is the solve alone)."""
+        t0 = time.perf_counter()
+        if self.settings.method == "sqp":
+            self.sqp.load_kernels()
+        alpha0 = 0.0
+        rk4_piecewise(throw_state(alpha0, self.geom), np.array([1e-3]), np.zeros((1, 3)),
+                      self.attachments(alpha0), self.geom.m, self.geom.g, 1)
+        return time.perf_counter() - t0
+
     def integrate_arcs(self, refined: Solution, steps: int | None = None) -> np.ndarray:
         """States at the arc ends of the refined controls, integrated by the numba kernel."""
         alpha0 = refined.statics["alpha0"]
@@ -592,13 +605,27 @@ class DavideMinTime:
         beta = bearing(target)
         refined, defect = self.refine(grid, fix_alpha0=fixed)
         status = refined.status
-        msg = "" if refined.success else self._refinement_failure(grid, refined)
-        tf = refined.tf if refined.success else grid.tf
-        alpha = refined.statics["alpha0"] if refined.success else grid.statics["alpha0"]
+        use_refined = refined.success
+        tail = "the result is the unrefined grid solution"
+        if (status is SolveStatus.NOT_BANG_BANG and refined.arcs and math.isfinite(refined.tf)
+                and refined.tf < grid.tf):
+            # the refinement's best point (e.g. with the arcs the switching function asked
+            # for) beats the grid but its structure is not verified: it is the answer, with
+            # that status, when it passes the independent check
+            check = self.check(refined)
+            if check <= self.settings.defect_tol:
+                use_refined, defect = True, check
+                tail = (f"the result is the best point the refinement found (tf = "
+                        f"{refined.tf:.10g} s, {len(refined.arcs)} arcs, re-integration defect "
+                        f"{check:.2g}), its structure not verified")
+        msg = "" if refined.success else self._refinement_failure(grid, refined, tail)
+        tf = refined.tf if use_refined else grid.tf
+        alpha = refined.statics["alpha0"] if use_refined else grid.statics["alpha0"]
         return DavideResult(status, tf, alpha, wrap(alpha - beta), grid, refined, defect,
                             sweep, msg, candidates)
 
-    def _refinement_failure(self, grid: Solution, refined: Solution) -> str:
+    def _refinement_failure(self, grid: Solution, refined: Solution,
+                            tail: str = "the result is the unrefined grid solution") -> str:
         """Why the refinement of a converged grid optimum failed: its status and likely cause."""
         status = refined.status
         head = (f"the grid optimum was found (tf = {grid.tf:.6g} s at alpha0 = "
@@ -629,7 +656,7 @@ class DavideMinTime:
                      "target at rest")
         else:
             cause = f"IPOPT returned {refined.return_status or status.value}"
-        return f"{head}: {cause}; the result is the unrefined grid solution"
+        return f"{head}: {cause}; {tail}"
 
     def solve_at(self, target: np.ndarray, alpha0: float) -> DavideResult:
         """Minimum time at a given throwing angle, refined and checked."""
