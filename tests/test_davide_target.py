@@ -186,3 +186,17 @@ def test_the_batch_must_be_a_positive_count() -> None:
         with pytest.raises(ParameterError, match="camera.batch"):
             StereoCamera(target, rig=IDEAL, render=False, batch=bad)
     assert StereoCamera(target, rig=IDEAL, render=True, batch=8).batch == 1  # rendered: 1 by 1
+
+
+def test_the_camera_noise_is_the_requested_one_where_it_is_asked_for():
+    """``noise_m`` is converted to pixels at ``noise_at`` (a cast: the target at the throw), not
+    at the moving target's start, up to 0.75 m away (the error then was 0.7-2x the request)."""
+    from castopt.sim.davide_target import DavideTarget, StereoCamera
+
+    at = (1.5, 0.0, 0.0)
+    target = DavideTarget((2.2, 0.0, 0.0), (-0.5, 0.0, 0.0), t0=-1.4)
+    cam = StereoCamera(target, noise_m=0.004, render=False, noise_at=at)
+    J = cam.rig.jacobian(at)
+    assert math.sqrt(np.trace(J @ J.T) / 3.0) * cam.pixel_sigma == pytest.approx(0.004)
+    off = StereoCamera(target, noise_m=0.004, render=False)
+    assert off.pixel_sigma != pytest.approx(cam.pixel_sigma, rel=0.05)

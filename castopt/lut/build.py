@@ -162,6 +162,9 @@ def _exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="castopt-lut-parent-watch", daemon=True).start()
 
 
+exit_with_parent = _exit_with_parent  # for other process pools of the project
+
+
 class ProcessPoolExecutorBackend(Executor):
     """A local pool of ``workers`` processes (spawned; each builds its NLPs once)."""
 

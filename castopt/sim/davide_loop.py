@@ -224,6 +224,7 @@ class DavideLoop:
                                    max_speed=max(0.5, sc.speed))
         self.rig = rig if rig is not None else default_rig(bearing(np.asarray(sc.target)))
         self.camera = StereoCamera(self.target, rig=self.rig, noise_m=sc.noise_m,
+                                   noise_at=sc.target,
                                    render=render, dropout=sc.dropout, seed=sc.seed,
                                    batch=frame_batch)
 

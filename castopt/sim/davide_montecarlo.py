@@ -88,6 +88,16 @@ def sample_scenarios(n: int, seed: int = 0, *, static: bool = False,
 _WORKER: dict[str, Any] = {}
 
 
+def _init_pool_worker(parent_pid: int, overrides: dict[str, str], table: str | None,
+                      reference: bool) -> None:
+    """Pool-worker initializer: exit with the parent (e.g. SIGKILL), then load as
+    :func:`_init_worker`."""
+    from castopt.lut.build import exit_with_parent
+
+    exit_with_parent(parent_pid)
+    _init_worker(overrides, table, reference)
+
+
 def _init_worker(overrides: dict[str, str], table: str | None, reference: bool) -> None:
     from castopt.models.davide_ocp import DavideMinTime
     from castopt.online.davide_plan import TableSeed
@@ -285,15 +295,31 @@ def run_montecarlo(trials: int, seed: int = 0, workers: int | None = None,
             if bar:
                 bar.update(1)
     else:
+        # the problem and the table are loaded and checked here first: a bad --set or
+        # --table is then its own error, not a broken pool
+        _init_worker(overrides, table, reference)
         chunk = max(1, min(10, trials // (4 * workers) or 1))
         batches = [scen[i:i + chunk] for i in range(0, trials, chunk)]
-        with ProcessPoolExecutor(workers, initializer=_init_worker,
-                                 initargs=(overrides, table, reference)) as ex:
+        ex = ProcessPoolExecutor(workers, initializer=_init_pool_worker,
+                                 initargs=(os.getpid(), overrides, table, reference))
+        try:
             futs = {ex.submit(_run_batch, b, controllers, pre_frames): len(b) for b in batches}
             for f in as_completed(futs):
                 rows.extend(f.result())
                 if bar:
                     bar.update(futs[f])
+        except BaseException:
+            # Ctrl-C or a failed trial: stop now, not after the remaining trials (the running
+            # batches are killed; nothing of the run is kept)
+            procs = list(getattr(ex, "_processes", {}).values())
+            ex.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
+                proc.terminate()
+            for proc in procs:
+                proc.join(5.0)
+            raise
+        else:
+            ex.shutdown(wait=True)
     if bar:
         bar.close()
     wall = time.perf_counter() - t0

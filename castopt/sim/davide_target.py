@@ -148,9 +148,13 @@ class StereoCamera:
         Frame period (> 0) and measurement delay (>= 0) [s].
     noise_m, pixel_sigma
         Centroid noise beyond the images' own, at most one of them: ``pixel_sigma`` [px per
-        coordinate] or ``noise_m`` [m RMS per axis of the triangulated point at
-        ``target.start``], converted once by :meth:`StereoRig.pixel_sigma_for`.  The rig's
-        ray check (``max_reprojection_px``) is widened to 5 ``pixel_sigma`` if it is tighter.
+        coordinate] or ``noise_m`` [m RMS per axis of the triangulated point at ``noise_at``],
+        converted once by :meth:`StereoRig.pixel_sigma_for`. The rig's ray check
+        (``max_reprojection_px``) is widened to 5 ``pixel_sigma`` if it is tighter.
+    noise_at
+        Where ``noise_m`` is the error (default ``target.start``; a cast gives the target's
+        position at the throw: the start of a moving target is up to ~0.75 m away from where
+        it is watched and caught, and the error grows with the distance from the cameras).
     noise_sigma
         Sensor noise of the rendered frames [grey levels].
     render
@@ -173,7 +177,8 @@ class StereoCamera:
                  period: float = FRAME_PERIOD, delay: float = FRAME_DELAY,
                  noise_m: float | None = None, pixel_sigma: float | None = None,
                  noise_sigma: float = 2.0, render: bool = True, dropout: float = 0.0,
-                 seed: int = 0, batch: int = FRAME_BATCH) -> None:
+                 seed: int = 0, batch: int = FRAME_BATCH,
+                 noise_at: Sequence[float] | None = None) -> None:
         if not isinstance(target, DavideTarget):
             raise ParameterError("target", f"expected a DavideTarget, got "
                                  f"{type(target).__name__}")
@@ -199,7 +204,9 @@ class StereoCamera:
             raise ParameterError("camera.noise_m", "give noise_m or pixel_sigma, not both")
         if noise_m is not None:
             noise_m = _number("camera.noise_m", noise_m, 0.0, 1.0, "m")
-            self.pixel_sigma = rig.pixel_sigma_for(target.start, noise_m)
+            at = target.start if noise_at is None else _vector("camera.noise_at", noise_at,
+                                                               "a finite (x, y, z) in m")
+            self.pixel_sigma = rig.pixel_sigma_for(at, noise_m)
         else:
             self.pixel_sigma = _number("camera.pixel_sigma", 0.0 if pixel_sigma is None
                                        else pixel_sigma, 0.0, 100.0, "px")
