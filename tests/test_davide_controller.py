@@ -216,3 +216,33 @@ def test_replan_controller_checks_its_settings(seed):
         ReplanController(seed, freeze_time=math.nan)
     with pytest.raises(ParameterError, match="controller.passes"):
         ReplanController(seed, passes=0)
+
+
+def _tail_defect(c, plan: Plan, t: float, x: np.ndarray, goal: np.ndarray) -> float:
+    """End-state error of ``plan``'s part ahead of ``t`` from ``x`` in ``c``'s model."""
+    k0, w, z = plan.tail(t)
+    xe = tail_end(z, w, 1, x, c.model_attach, c.model_mass, c.geom.g, c.force,
+                  np.zeros((6, len(z))), False)
+    return float(np.max(np.abs(xe - goal)))
+
+
+@pytest.mark.parametrize("pull, t", [(0.05, 0.6), (0.2, 0.84)])
+def test_a_pulled_correction_that_cannot_reach_the_goal_falls_back_to_the_plan(seed, pull, t):
+    """The arrival pull must not cost the end state: when the correction toward the earlier
+    arrival cannot reach the goal, the correction toward the plan's arrival (which can) is
+    taken, never a compromise farther from the goal than the plan it replaces."""
+    c = ReplanController(seed, arrival_pull=pull)
+    for k in range(-8, 0):
+        c.observe(k * 0.0625 + 0.02, _meas(k * 0.0625, TARGET))
+    c.plan_throw(-0.0425)
+    tt, xs = c.plan.states(np.asarray(throw_state(c.alpha0, c.geom)), 0.0, c.geom)
+    x = np.array([np.interp(t, tt, xs[:, j]) for j in range(6)])  # off the plan by mm
+    plan = c.plan
+    d = c.decide(t, x, _meas(t - 0.02, TARGET))
+    goal = np.r_[d.aim, d.velocity]
+    before = _tail_defect(c, plan, t, x, goal)
+    assert before > 1e-3  # the interpolated state is off the plan: a correction is needed
+    assert d.status & S.SOLVED, d.detail
+    assert _tail_defect(c, c.plan, t, x, goal) <= c.ctol
+    delay = max(c.max_delay, c.max_delay_fraction * plan.remaining(t))
+    assert c.plan.arrival <= plan.arrival + delay + 1e-12

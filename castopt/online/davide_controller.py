@@ -528,7 +528,11 @@ class ReplanController(_Estimating):
         correction keeps the arrival at the plan's, and a plant lighter than the nominal
         model, which could arrive earlier, never does. Each decision moves the arrival
         earlier only as far as the tensions' deviation from the plan is worth it; a plant
-        that cannot is held by the goal.
+        that cannot is held by the goal. When the pulled correction does not reach the goal
+        (``stalled``, iteration limit), the correction is made again with the plan's own
+        arrival as the reference, and a compromise is judged against the plan's end-state
+        error (not the pulled reference's): a pulled compromise would trade the end state for
+        the pull and, decision after decision, ratchet the arrival later.
     **kwargs
         Filter and aim options (:class:`DavideControllerBase`).
 
@@ -569,25 +573,32 @@ class ReplanController(_Estimating):
             tl = plan.tail(time)
             if tl is None:
                 break
-            k0, w, zref = tl
+            k0, w, zplan = tl
             aim, vel = self._goal_of(plan.arrival)
             goal = np.r_[aim, vel]
             M = len(w)
-            h = zref[-1]
-            if self.arrival_pull:  # the reference arrival earlier than the plan's
-                zref = zref.copy()
-                zref[-1] = h * (1.0 - self.arrival_pull)
+            h = zplan[-1]
             wt = np.r_[np.repeat(w * h, 3), self.tf_weight * float(np.sum(w)) ** 2]
             lo = np.r_[np.zeros(3 * M), 1e-4]
             delay = max(self.max_delay, self.max_delay_fraction * plan.remaining(time))
             hi = np.r_[np.full(3 * M, self.u_max), min(4.0 * h, h + delay / float(np.sum(w)))]
-            z, st, it, defect = replan(zref, wt, lo, hi, goal, w, 1, x, attach, m, g.g,
-                                       self.force, self.penalty, self.ctol, self.max_iter,
-                                       self.qp_iter)
-            iters += int(it)
+            # the reference arrival earlier than the plan's (the pull) while the pulled
+            # correction reaches the goal; when it does not, the plan itself is the reference
+            # (a pulled compromise would trade the end state for the pull and, repeated,
+            # ratchet the arrival later)
+            pulls = (self.arrival_pull, 0.0) if self.arrival_pull else (0.0,)
+            for pull in pulls:
+                zref = zplan.copy()
+                zref[-1] = h * (1.0 - pull)
+                z, st, it, defect = replan(zref, wt, lo, hi, goal, w, 1, x, attach, m, g.g,
+                                           self.force, self.penalty, self.ctol,
+                                           self.max_iter, self.qp_iter)
+                iters += int(it)
+                if st == RP_CONVERGED:
+                    break
             if st != RP_CONVERGED:
-                J = np.zeros((6, len(zref)))
-                ref = tail_end(np.clip(zref, lo, hi), w, 1, x, attach, m, g.g, self.force, J,
+                J = np.zeros((6, len(zplan)))
+                ref = tail_end(np.clip(zplan, lo, hi), w, 1, x, attach, m, g.g, self.force, J,
                                False)
                 before = float(np.max(np.abs(ref - goal)))
                 detail = (f"correction: {_RP_WORDS.get(int(st), st)}, end-state defect "
