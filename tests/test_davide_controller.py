@@ -246,3 +246,23 @@ def test_a_pulled_correction_that_cannot_reach_the_goal_falls_back_to_the_plan(s
     assert _tail_defect(c, c.plan, t, x, goal) <= c.ctol
     delay = max(c.max_delay, c.max_delay_fraction * plan.remaining(t))
     assert c.plan.arrival <= plan.arrival + delay + 1e-12
+
+
+def test_a_compromise_postpones_the_arrival_by_at_most_the_stall_bound(seed):
+    """A correction that cannot reach the goal (a state 1 cm off the plan, 0.35 s before the
+    arrival) is a compromise the next decisions redo: it may postpone the arrival by
+    ``max(max_delay, stall_delay_fraction * time left)`` (5 ms here), not by the 2 % a
+    correction that reaches the goal may take, and it is closer to the goal than the plan."""
+    c = _thrown(seed)
+    tt, xs = c.plan.states(np.asarray(throw_state(c.alpha0, c.geom)), 0.0, c.geom)
+    k = int(np.searchsorted(tt, 0.78))
+    t, x = float(tt[k]), xs[k] + np.array([0.01, 0.0, 0.0, 0.0, 0.0, 0.0])
+    plan = c.plan
+    d = c.decide(t, x, _meas(t - 0.02, TARGET))
+    assert d.status & S.STALLED, d.detail
+    goal = np.r_[d.aim, d.velocity]
+    assert _tail_defect(c, c.plan, t, x, goal) < _tail_defect(c, plan, t, x, goal)
+    stall = max(c.max_delay, c.stall_delay_fraction * plan.remaining(t))
+    full = max(c.max_delay, c.max_delay_fraction * plan.remaining(t))
+    assert stall < full
+    assert c.plan.arrival - plan.arrival <= stall + 1e-12

@@ -522,6 +522,12 @@ class ReplanController(_Estimating):
         the minimum-time program brakes with its cables saturated, and a goal that moved by a
         millimetre is reached at once only by arriving later; bounded, the correction
         compromises (``stalled``) and the next decisions finish the job.
+    stall_delay_fraction
+        Largest postponement of the arrival by a compromise (a correction that does not
+        reach the goal, ``stalled``): ``max(max_delay, stall_delay_fraction * time to the
+        arrival)`` [s], at most the bound above. A compromise is made again at the next
+        decision; allowed the full bound, the compromises of successive decisions each took
+        it and ratcheted the arrival later.
     arrival_pull
         The correction's reference arrival is ``arrival_pull`` of the time left earlier than
         the plan's (the tension reference stays the plan's): without it the minimum-deviation
@@ -546,8 +552,11 @@ class ReplanController(_Estimating):
     def __init__(self, seed: TableSeed, *, tf_weight: float = 1e5, penalty: float = 1e10,
                  ctol: float = 1e-6, max_iter: int = 10, qp_iter: int = 50,
                  max_delay: float = 0.005, max_delay_fraction: float = 0.02,
-                 arrival_pull: float = 0.01, **kwargs: Any) -> None:
+                 arrival_pull: float = 0.01, stall_delay_fraction: float = 0.01,
+                 **kwargs: Any) -> None:
         super().__init__(seed, **kwargs)
+        self.stall_delay_fraction = _check("stall_delay_fraction", stall_delay_fraction, 0.0,
+                                           10.0, "")
         self.arrival_pull = _check("arrival_pull", arrival_pull, 0.0, 0.5, "")
         self.max_delay_fraction = _check("max_delay_fraction", max_delay_fraction, 0.0, 10.0,
                                          "")
@@ -596,6 +605,17 @@ class ReplanController(_Estimating):
                 iters += int(it)
                 if st == RP_CONVERGED:
                     break
+            stall_hi = h + max(self.max_delay, self.stall_delay_fraction
+                               * plan.remaining(time)) / float(np.sum(w))
+            if st != RP_CONVERGED and z[-1] > min(stall_hi, hi[-1]):
+                # a compromise postpones the arrival by at most stall_delay_fraction of the
+                # time left: repeated at every decision, it would ratchet the arrival later
+                hi[-1] = min(stall_hi, hi[-1])
+                zref = zplan.copy()
+                z, st, it, defect = replan(zref, wt, lo, hi, goal, w, 1, x, attach, m, g.g,
+                                           self.force, self.penalty, self.ctol,
+                                           self.max_iter, self.qp_iter)
+                iters += int(it)
             if st != RP_CONVERGED:
                 J = np.zeros((6, len(zplan)))
                 ref = tail_end(np.clip(zplan, lo, hi), w, 1, x, attach, m, g.g, self.force, J,
