@@ -134,7 +134,8 @@ def run(args: argparse.Namespace) -> tuple[dict[str, Any], int] | tuple[dict[str
     # the compiled kernels load once per process (numba's cache, 0.5-1 s; compiled on the
     # first run, ~30 s): before the clock, so that solve_time_s is the solve alone
     kernel_s = solver.load_kernels()
-    if kernel_s > 5.0 and not getattr(args, "quiet", False):
+    if kernel_s > 5.0 and not getattr(args, "quiet", False) and sys.stderr.isatty():
+        # on a terminal only: a script's stderr keeps one line per error
         print(f"castopt: compiled the numba kernels in {kernel_s:.1f} s (cached: later runs "
               "load them in about a second)", file=sys.stderr)
     with bar(args, "davide_3d", total=_planned_solves(solver, fixed), unit="solve") as progress:

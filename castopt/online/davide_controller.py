@@ -526,8 +526,10 @@ class ReplanController(_Estimating):
         Largest postponement of the arrival by a compromise (a correction that does not
         reach the goal, ``stalled``): ``max(max_delay, stall_delay_fraction * time to the
         arrival)`` [s], at most the bound above. A compromise is made again at the next
-        decision; allowed the full bound, the compromises of successive decisions each took
-        it and ratcheted the arrival later.
+        decision; allowed the full bound (0.02), the compromises of successive decisions each
+        took it and ratcheted the arrival later; at 0.01, a scenario of the tests (wind, model
+        error, a moving target) stalled at 9 decisions in a row and passed 46 mm from the target
+        (1.4 mm at 0.0125-0.03): 0.015 between the two.
     arrival_pull
         The correction's reference arrival is ``arrival_pull`` of the time left earlier than
         the plan's (the tension reference stays the plan's): without it the minimum-deviation
@@ -552,7 +554,7 @@ class ReplanController(_Estimating):
     def __init__(self, seed: TableSeed, *, tf_weight: float = 1e5, penalty: float = 1e10,
                  ctol: float = 1e-6, max_iter: int = 10, qp_iter: int = 50,
                  max_delay: float = 0.005, max_delay_fraction: float = 0.02,
-                 arrival_pull: float = 0.01, stall_delay_fraction: float = 0.01,
+                 arrival_pull: float = 0.01, stall_delay_fraction: float = 0.015,
                  **kwargs: Any) -> None:
         super().__init__(seed, **kwargs)
         self.stall_delay_fraction = _check("stall_delay_fraction", stall_delay_fraction, 0.0,
